@@ -1,0 +1,324 @@
+"""Scenario configuration: one frozen-dataclass tree, SI units, a source on every number.
+
+Sources used in the comments:
+  "paper"      Bachoumas and Artemiadis, ICRA 2025 (equation or section named).
+  "precursor"  the first author's earlier public code (stergiosba/PaxRL, branch env_change): an 800 x 800
+               box, dt 0.05. Its lengths are scaled to SI by ``PRECURSOR_UNIT`` (the 800-unit box side
+               mapped onto the arena's 16 ft side).
+  "O-S 2006"   Olfati-Saber, "Flocking for multi-agent dynamic systems", IEEE TAC 2006.
+  "chosen here" a value this project picked, with the reason next to it.
+
+Every config is immutable; derive variants with ``with_overrides`` (nested dict or dotted keys), which
+validates the result. Bad values raise ``ValueError`` naming the field and its allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+FOOT = 0.3048  # m
+PRECURSOR_UNIT = 16 * FOOT / 800.0  # m per precursor length unit (800-unit box side -> 16 ft arena side)
+
+
+@dataclasses.dataclass(frozen=True)
+class ArenaConfig:
+    width: float = 16 * FOOT  # m, x extent; paper, real-robot arena 16 ft
+    height: float = 14 * FOOT  # m, y extent; paper, real-robot arena 14 ft
+    corner_margin: float = 0.6  # m, distance of the swarm's spawn centre and goal from each wall;
+    # precursor spawns 100 units (0.61 m) from the walls
+
+
+@dataclasses.dataclass(frozen=True)
+class SwarmConfig:
+    n_agents: int = 6  # swarm size N, leader included; paper, real-robot experiment
+    leader: int | None = None  # fixed leader index in [0, N); None draws it uniformly per episode (paper)
+    spawn_spacing: float = 0.35  # m, grid pitch of the spawn formation; chosen here: above the robot's
+    # 0.2 m footprint diagonal so robots never spawn in contact
+    spawn_jitter: float = 0.05  # m, uniform jitter on each spawn grid point; chosen here
+    max_speed: float = 0.2  # m/s, speed clip (norm) of swarm agents; chosen here: a modest TurboPi
+    # speed (the precursor's clip, 10*sqrt(2) units/s per axis = 0.12 m/s, leaves no time to probe)
+    max_accel: float = 0.5  # m/s^2, acceleration clip (norm) of the swarm controller; chosen here,
+    # the precursor clips the leader's force at 40 units/s^2 = 0.24 m/s^2
+
+
+@dataclasses.dataclass(frozen=True)
+class FlockingConfig:
+    """Olfati-Saber alpha-lattice with one physical leader as gamma-agent (paper III-B, eqs 3-5).
+
+    The alpha term is evaluated in ``length_unit`` (decimetres): O-S's constants assume inter-agent
+    distances of several units, and in metres the sigma-norm flattens distances so that the lattice
+    term loses to the navigation term (REFERENCE.md, probe).
+    """
+
+    length_unit: float = 0.1  # m per flocking unit; chosen here (decimetres, see docstring)
+    spacing: float = 0.5  # m, lattice distance d; chosen here: twice the interaction radius R so
+    # that the prober can touch one agent without touching its neighbours
+    range_ratio: float = 1.2  # r / d, interaction range of the lattice; O-S 2006 (r = 1.2 d)
+    sigma_eps: float = 0.1  # sigma-norm epsilon; O-S 2006
+    phi_a: float = 5.0  # action function a; O-S 2006
+    phi_b: float = 5.0  # action function b; O-S 2006
+    bump_h: float = 0.2  # bump function h for alpha-agents; O-S 2006
+    w_alpha: float = 1.0  # weight of the alpha (lattice) term, paper eqs 3-4; chosen here
+    c_alpha: float = 0.5  # 1/s, velocity-consensus gain on a_ij (p_j - p_i); chosen here
+    w_leader: float = 1.0  # weight of the leader (gamma) term on followers, paper eq 3; chosen here
+    c1_leader: float = 0.1  # m/s^2, position gain of the followers' navigation term (bounded form
+    # -c1 sigma_1(q_i - q_l), O-S 2006 algorithm 2), SUMMED over the N - 1 followers: each gets
+    # c1 / (N - 1). Chosen here: the lattice passes the followers' summed pull on to the leader as a
+    # push, so it must stay below the leader's goal force, or the followers pin the leader against a
+    # wall (seen in tuning at 0.15 per follower)
+    c2_leader: float = 0.6  # 1/s, velocity gain of the follower's navigation term; chosen here
+    k_lp: float = 0.2  # 1/s^2, leader PI proportional gain K_lp, paper eq 5; chosen here
+    k_li: float = 0.01  # 1/s^3, leader PI integral gain K_li, paper eq 5; chosen here
+    integral_limit: float = 2.0  # m*s, anti-windup clamp on the integral of eq 5; chosen here
+    k_la: float = 0.1  # 1/s^2, leader pull to the swarm centroid K_l_alpha, paper eq 5; chosen here
+    k_lv: float = 1.5  # 1/s, leader velocity damping; chosen here: eq 5 has no derivative term and a
+    # double integrator under PI control alone oscillates about the goal; 0 gives the paper's law
+    leader_speed: float = 0.15  # m/s, speed clip of the leader's own navigation (eq 5 terms), so that
+    # followers can keep up; chosen here
+
+
+@dataclasses.dataclass(frozen=True)
+class ProberConfig:
+    sensing_radius: float = 0.5  # m, prober neighbourhood r_p of eq 7; chosen here (2 R)
+    repulsion_gain: float = 0.02  # m^2/s^2, gain on (p_i - p_p)/||p_i - p_p||^2 of eq 8; chosen
+    # here: 0.08 m/s^2 at R = 0.25 m, strong enough to disturb, weaker than the flocking clip
+    repulsion_min_distance: float = 0.05  # m, eq 8 is evaluated at max(d, this) to keep it finite
+    interaction_radius: float = 0.25  # m, R of eq 5 (counting); paper, real-robot experiment
+    max_speed: float = 0.3  # m/s, speed clip (norm) of the prober; chosen here, 1.5 x the swarm's as
+    # in the precursor (15 sqrt 2 vs 10 sqrt 2)
+    max_accel: float = 50 * PRECURSOR_UNIT  # m/s^2, a in {-a..a}; paper a = 50 units/s^2 (0.305)
+    action_bins: int = 11  # values per axis of the discrete action; paper ({-50..50} step 10)
+    spawn_half_width: float = 25 * PRECURSOR_UNIT  # m, prober spawns uniform in a square of this
+    # half width at the arena centre; precursor [375, 425]^2 of 800
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Paper Table I: r1 = N Q(l) - 1, r2 = (v_p . v_l) 1[d <= R_r], r3 = ||x_p - x_l||,
+    r4 = ||u_p(t-1) - u_p(t)||_1 1[d <= R_r]."""
+
+    w_belief: float = 1.0  # paper Table I
+    w_alignment: float = 1.0  # paper Table I
+    w_distance: float = -0.1  # per metre; paper Table I (weight), distance in metres (chosen here)
+    w_smoothness: float = -0.001  # paper Table I; the L1 change is taken in the paper's action units
+    # (+-50 per axis) so that the weight keeps its meaning
+    reward_radius: float = 100 * PRECURSOR_UNIT  # m, R_r; paper R_r = 100 units (0.61 m)
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeConfig:
+    ctrl_dt: float = 0.05  # s, control step; precursor dt 0.05
+    length: int = 1024  # control steps per episode; precursor (the paper's 512 = 50%)
+    action_mode: str = "discrete"  # "discrete" (paper, two 11-way heads) or "continuous" (Gaussian PPO)
+
+
+@dataclasses.dataclass(frozen=True)
+class MjxConfig:
+    """MJX robot backend (TurboPi-like mecanum robots). Owned by mjx_isli/backends/mjx.py.
+
+    Motion model (docs/MECANUM.md): planar joints (slide x, slide y, hinge yaw); the drive force is
+    mass x acceleration (force mode) or a velocity servo with feedforward (velocity mode), clipped in
+    norm to min(motor_force, floor_friction x mass x g); the yaw joint resists with friction torque.
+    """
+
+    sim_dt: float = 0.005  # s, physics step; ctrl_dt must be a whole multiple; chosen here
+    robot_mass: float = 0.9  # kg, chassis + wheels; assumption (no published mass; range 0.7-1.2 kg)
+    floor_friction: float = 0.8  # sliding friction coefficient, rubber floor mats; assumption (0.5-1.0)
+    solver_iterations: int = 4  # MJX constraint solver iterations; chosen here (validated vs MuJoCo C)
+    ls_iterations: int = 4  # MJX line-search iterations; chosen here
+    actuation: str = "force"  # "force" (mass x acceleration) or "velocity" (ZOH-integrated command)
+    motor_force: float = 3.0  # N, saturation of one robot's planar drive force (norm); assumption:
+    # TurboPi motor data unpublished, 3 N = 3.3 m/s^2 at 0.9 kg, 6x the controllers' 0.5 m/s^2 clip
+    velocity_time_constant: float = 0.01  # s, velocity mode: servo gain = robot_mass / this; chosen
+    # here (2 physics steps: stiff, and stable for the explicit force update, gain x sim_dt / m = 0.5)
+    max_wheel_speed: float = 0.5  # m/s, velocity mode: clamp of the integrated velocity command;
+    # assumption (TurboPi top speed unpublished), above the prober's 0.3 m/s clip
+    bumper_friction: float = 0.5  # robot-robot sliding friction, plastic on plastic; assumption
+    contact_pairs_per_robot: int = 4  # robot-robot pairs kept by MJX's broad phase (max_geom_pairs
+    # = this x (N + 1)); a planar contact graph has < 3 (N + 1) edges (docs/MECANUM.md); chosen here
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioConfig:
+    arena: ArenaConfig = ArenaConfig()
+    swarm: SwarmConfig = SwarmConfig()
+    flocking: FlockingConfig = FlockingConfig()
+    prober: ProberConfig = ProberConfig()
+    reward: RewardConfig = RewardConfig()
+    episode: EpisodeConfig = EpisodeConfig()
+    mjx: MjxConfig = MjxConfig()
+
+    def __post_init__(self):
+        validate(self)
+
+    def with_overrides(self, overrides: Mapping[str, Any] | None = None, **kwargs: Any) -> ScenarioConfig:
+        """A copy with nested overrides, e.g. ``{"swarm": {"n_agents": 10}}`` or ``{"swarm.n_agents": 10}``."""
+        merged = dict(overrides or {})
+        merged.update(kwargs)
+        return from_dict(merged, base=self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+ACTION_MODES = ("discrete", "continuous")
+ACTUATION_MODES = ("force", "velocity")
+
+
+def _check(cond: bool, field: str, allowed: str, value: Any) -> None:
+    if not cond:
+        raise ValueError(f"config field {field}={value!r} is invalid: must be {allowed}")
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def validate(cfg: ScenarioConfig) -> None:
+    """Raise ValueError naming the first invalid field."""
+    positive = {
+        "arena.width": cfg.arena.width,
+        "arena.height": cfg.arena.height,
+        "arena.corner_margin": cfg.arena.corner_margin,
+        "swarm.spawn_spacing": cfg.swarm.spawn_spacing,
+        "swarm.max_speed": cfg.swarm.max_speed,
+        "swarm.max_accel": cfg.swarm.max_accel,
+        "flocking.length_unit": cfg.flocking.length_unit,
+        "flocking.spacing": cfg.flocking.spacing,
+        "flocking.sigma_eps": cfg.flocking.sigma_eps,
+        "flocking.phi_a": cfg.flocking.phi_a,
+        "flocking.phi_b": cfg.flocking.phi_b,
+        "flocking.leader_speed": cfg.flocking.leader_speed,
+        "prober.sensing_radius": cfg.prober.sensing_radius,
+        "prober.repulsion_min_distance": cfg.prober.repulsion_min_distance,
+        "prober.interaction_radius": cfg.prober.interaction_radius,
+        "prober.max_speed": cfg.prober.max_speed,
+        "prober.max_accel": cfg.prober.max_accel,
+        "reward.reward_radius": cfg.reward.reward_radius,
+        "episode.ctrl_dt": cfg.episode.ctrl_dt,
+    }
+    for name, v in positive.items():
+        _check(_finite(v) and v > 0, name, "a finite number > 0", v)
+    non_negative = {
+        "swarm.spawn_jitter": cfg.swarm.spawn_jitter,
+        "prober.spawn_half_width": cfg.prober.spawn_half_width,
+        "prober.repulsion_gain": cfg.prober.repulsion_gain,
+        "flocking.w_alpha": cfg.flocking.w_alpha,
+        "flocking.c_alpha": cfg.flocking.c_alpha,
+        "flocking.w_leader": cfg.flocking.w_leader,
+        "flocking.c1_leader": cfg.flocking.c1_leader,
+        "flocking.c2_leader": cfg.flocking.c2_leader,
+        "flocking.k_lp": cfg.flocking.k_lp,
+        "flocking.k_li": cfg.flocking.k_li,
+        "flocking.integral_limit": cfg.flocking.integral_limit,
+        "flocking.k_la": cfg.flocking.k_la,
+        "flocking.k_lv": cfg.flocking.k_lv,
+    }
+    for name, v in non_negative.items():
+        _check(_finite(v) and v >= 0, name, "a finite number >= 0", v)
+    for name, v in {
+        "reward.w_belief": cfg.reward.w_belief,
+        "reward.w_alignment": cfg.reward.w_alignment,
+        "reward.w_distance": cfg.reward.w_distance,
+        "reward.w_smoothness": cfg.reward.w_smoothness,
+    }.items():
+        _check(_finite(v), name, "a finite number", v)
+    n = cfg.swarm.n_agents
+    _check(isinstance(n, int) and not isinstance(n, bool) and 2 <= n <= 256, "swarm.n_agents",
+           "an integer in [2, 256]", n)
+    if cfg.swarm.leader is not None:
+        _check(isinstance(cfg.swarm.leader, int) and 0 <= cfg.swarm.leader < n, "swarm.leader",
+               f"None or an integer in [0, {n - 1}] (n_agents={n})", cfg.swarm.leader)
+    _check(cfg.flocking.range_ratio > 1.0 and _finite(cfg.flocking.range_ratio), "flocking.range_ratio",
+           "a finite number > 1", cfg.flocking.range_ratio)
+    _check(_finite(cfg.flocking.bump_h) and 0.0 <= cfg.flocking.bump_h < 1.0, "flocking.bump_h",
+           "a number in [0, 1)", cfg.flocking.bump_h)
+    bins = cfg.prober.action_bins
+    _check(isinstance(bins, int) and bins >= 2, "prober.action_bins", "an integer >= 2", bins)
+    _check(isinstance(cfg.episode.length, int) and cfg.episode.length >= 1, "episode.length",
+           "an integer >= 1", cfg.episode.length)
+    _check(cfg.episode.action_mode in ACTION_MODES, "episode.action_mode", f"one of {ACTION_MODES}",
+           cfg.episode.action_mode)
+    _validate_mjx(cfg)
+    half_free = min(cfg.arena.width, cfg.arena.height) / 2
+    _check(cfg.arena.corner_margin < half_free, "arena.corner_margin",
+           f"< half the arena's shorter side ({half_free:.3f} m)", cfg.arena.corner_margin)
+    _check(cfg.prober.spawn_half_width < half_free, "prober.spawn_half_width",
+           f"< half the arena's shorter side ({half_free:.3f} m)", cfg.prober.spawn_half_width)
+
+
+def _validate_mjx(cfg: ScenarioConfig) -> None:
+    m = cfg.mjx
+    for name, v in {"mjx.sim_dt": m.sim_dt, "mjx.robot_mass": m.robot_mass,
+                    "mjx.floor_friction": m.floor_friction, "mjx.motor_force": m.motor_force,
+                    "mjx.velocity_time_constant": m.velocity_time_constant,
+                    "mjx.max_wheel_speed": m.max_wheel_speed}.items():
+        _check(_finite(v) and v > 0, name, "a finite number > 0", v)
+    _check(_finite(m.bumper_friction) and m.bumper_friction >= 0, "mjx.bumper_friction",
+           "a finite number >= 0", m.bumper_friction)
+    ratio = cfg.episode.ctrl_dt / m.sim_dt
+    _check(abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1, "mjx.sim_dt",
+           f"a divisor of episode.ctrl_dt={cfg.episode.ctrl_dt} (ctrl_dt / sim_dt a whole number)", m.sim_dt)
+    _check(m.velocity_time_constant >= m.sim_dt, "mjx.velocity_time_constant",
+           f">= mjx.sim_dt={m.sim_dt} (the explicit servo update is unstable below)",
+           m.velocity_time_constant)
+    for name, v in {"mjx.solver_iterations": m.solver_iterations, "mjx.ls_iterations": m.ls_iterations,
+                    "mjx.contact_pairs_per_robot": m.contact_pairs_per_robot}.items():
+        _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, name, "an integer >= 1", v)
+    _check(m.actuation in ACTUATION_MODES, "mjx.actuation", f"one of {ACTUATION_MODES}", m.actuation)
+
+
+def _build(cls: type, values: Mapping[str, Any], base: Any, path: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        where = f"config block '{path.rstrip('.')}'" if path else "config"
+        raise ValueError(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(fields)}")
+    kwargs = {}
+    for name in fields:
+        current = getattr(base, name)
+        if name not in values:
+            kwargs[name] = current
+            continue
+        v = values[name]
+        if dataclasses.is_dataclass(current):
+            if not isinstance(v, Mapping):
+                raise ValueError(f"config block '{path + name}' must be a mapping, got {type(v).__name__}")
+            kwargs[name] = _build(type(current), v, current, f"{path}{name}.")
+        else:
+            if isinstance(current, float) and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            kwargs[name] = v
+    if cls is ScenarioConfig:
+        return cls(**kwargs)
+    return dataclasses.replace(base, **kwargs)
+
+
+def _nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, v in flat.items():
+        parts = key.split(".")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"config key '{key}' conflicts with a value set for '{p}'")
+        if isinstance(v, Mapping):
+            node.setdefault(parts[-1], {}).update(v)
+        else:
+            node[parts[-1]] = v
+    return out
+
+
+def from_dict(values: Mapping[str, Any], base: ScenarioConfig | None = None) -> ScenarioConfig:
+    """Build a validated ScenarioConfig from nested and/or dotted keys over ``base`` (default config)."""
+    base = base if base is not None else ScenarioConfig()
+    return _build(ScenarioConfig, _nest(values), base, "")
+
+
+def default_config(n_agents: int = 6, **overrides: Any) -> ScenarioConfig:
+    """The paper's real-robot scenario, with ``n_agents`` swarm members."""
+    return from_dict({"swarm.n_agents": n_agents, **overrides})

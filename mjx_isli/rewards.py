@@ -1,0 +1,61 @@
+"""Reward terms of paper Table I, each a small named function; the total is their weighted sum."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from mjx_isli.config import PRECURSOR_UNIT, RewardConfig
+
+# The paper's actions are in units of 50 per axis at a = 50; ours are in m/s^2. The smoothness term is
+# taken in the paper's units so that its weight (-0.001) keeps the scale it was tuned at.
+PAPER_ACCEL_UNIT = PRECURSOR_UNIT  # m/s^2 per paper action unit
+
+
+def belief_reward(belief: jax.Array, leader: jax.Array) -> jax.Array:
+    """r1 = N Q_k(l) - 1 (paper eq 9): N - 1 at certainty, -1 when Q(l) = 0. belief (N,) -> ()."""
+    return belief.shape[-1] * belief[leader] - 1.0
+
+
+def _unit(v: jax.Array) -> jax.Array:
+    n = jnp.linalg.norm(v)
+    return jnp.where(n > 1e-6, v / jnp.maximum(n, 1e-6), 0.0)
+
+
+def alignment_reward(v_prober: jax.Array, v_leader: jax.Array, near: jax.Array) -> jax.Array:
+    """r2 = (v_p_hat . v_l_hat) 1[d_lp <= R_r]; zero when either is (numerically) at rest. -> ()."""
+    return jnp.dot(_unit(v_prober), _unit(v_leader)) * near
+
+
+def distance_term(p_prober: jax.Array, p_leader: jax.Array) -> jax.Array:
+    """r3 = ||x_p - x_l||, metres (weighted by -0.1 in Table I). -> ()."""
+    return jnp.linalg.norm(p_prober - p_leader)
+
+
+def smoothness_term(prev_accel: jax.Array, accel: jax.Array, near: jax.Array) -> jax.Array:
+    """r4 = ||u_p(t-1) - u_p(t)||_1 1[d_lp <= R_r], in the paper's action units. -> ()."""
+    return jnp.sum(jnp.abs(prev_accel - accel)) / PAPER_ACCEL_UNIT * near
+
+
+def reward_terms(belief: jax.Array, leader: jax.Array, p_prober: jax.Array, v_prober: jax.Array,
+                 p_leader: jax.Array, v_leader: jax.Array, prev_accel: jax.Array, accel: jax.Array,
+                 cfg: RewardConfig) -> dict[str, jax.Array]:
+    """All Table I terms, unweighted, keyed by name. Shapes: (N,), (), then (2,) each."""
+    near = (jnp.linalg.norm(p_prober - p_leader) <= cfg.reward_radius).astype(jnp.float32)
+    return {
+        "belief": belief_reward(belief, leader),
+        "alignment": alignment_reward(v_prober, v_leader, near),
+        "distance": distance_term(p_prober, p_leader),
+        "smoothness": smoothness_term(prev_accel, accel, near),
+    }
+
+
+def weights(cfg: RewardConfig) -> dict[str, float]:
+    return {"belief": cfg.w_belief, "alignment": cfg.w_alignment, "distance": cfg.w_distance,
+            "smoothness": cfg.w_smoothness}
+
+
+def total_reward(terms: dict[str, jax.Array], cfg: RewardConfig) -> jax.Array:
+    """Weighted sum of Table I with the configured weights."""
+    w = weights(cfg)
+    return sum(w[k] * terms[k] for k in w)

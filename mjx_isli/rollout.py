@@ -1,0 +1,143 @@
+"""Batched, jitted episode runner: every episode of an evaluation runs side by side.
+
+All B episodes start together and run the full episode length (episodes end only at the time limit),
+so one slot is one episode. Time is cut into chunks of ``chunk`` steps: one compiled ``lax.scan`` per
+chunk, called length / chunk times from the host, which is where the progress bar advances. No Python
+loop runs over episodes or single steps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from mjx_isli import prober as prober_lib
+from mjx_isli.env import IsliEnv
+from mjx_isli.policies import Prober
+
+
+@struct.dataclass
+class Accumulators:
+    ret: jax.Array  # (B,) float32, undiscounted return so far
+    last_miss: jax.Array  # (B,) int32, last step at which the leader was not identified (-1: none yet)
+    dist_sum: jax.Array  # (B, N) float32, sum over the second half of the episode of ||p_p - p_i||, m
+    leader_dist_sum: jax.Array  # (B,) float32, the same for the leader, m
+
+
+@struct.dataclass
+class Carry:
+    state: object  # batched brax State
+    policy: object  # the prober's carry
+    first: jax.Array  # (B,) bool
+    acc: Accumulators
+    key: jax.Array
+
+
+def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int) -> Carry:
+    k_reset, k_run = jax.random.split(key)
+    state = jax.vmap(env.reset)(jax.random.split(k_reset, n_episodes))
+    n = env.n_agents
+    acc = Accumulators(ret=jnp.zeros(n_episodes), last_miss=jnp.full(n_episodes, -1, jnp.int32),
+                       dist_sum=jnp.zeros((n_episodes, n)), leader_dist_sum=jnp.zeros(n_episodes))
+    return Carry(state=state, policy=prober.init_carry(n_episodes), first=jnp.ones(n_episodes, bool),
+                 acc=acc, key=k_run)
+
+
+def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
+    key, k_act = jax.random.split(c.key)
+    policy, action = prober.act(c.policy, c.state.obs, c.first, c.state.pipeline_state, k_act)
+    state = jax.vmap(env.step)(c.state, action)
+    es = state.pipeline_state
+    n, length = env.n_agents, env.cfg.episode.length
+    ok = prober_lib.identified(es.counts, es.leader)
+    late = (es.step > length - length // 2)[:, None]  # the last 50% of the episode (paper Fig. 4)
+    dist = jnp.linalg.norm(es.positions[:, :n] - es.positions[:, n:], axis=-1)
+    leader_dist = jnp.take_along_axis(dist, es.leader[:, None], axis=1)[:, 0]
+    acc = Accumulators(ret=c.acc.ret + state.reward,
+                       last_miss=jnp.where(ok, c.acc.last_miss, es.step),
+                       dist_sum=c.acc.dist_sum + jnp.where(late, dist, 0.0),
+                       leader_dist_sum=c.acc.leader_dist_sum + jnp.where(late[:, 0], leader_dist, 0.0))
+    out = prober_lib.leader_belief(es.counts) if record else None
+    return Carry(state=state, policy=policy, first=jnp.zeros_like(c.first), acc=acc, key=key), out
+
+
+def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bool = False):
+    """Returns ``run(key, n_episodes, progress=None) -> dict`` of per-episode numpy arrays.
+
+    The result has ``identified`` (B,) bool, ``return`` (B,), ``time_to_identification`` (B,) steps
+    (first step from which the argmax stays on the leader; NaN where the episode ends unidentified),
+    ``final_distance`` (B,) m, ``leader_mean_distance`` (B,) and ``agent_mean_distance`` (B, N) m over the
+    last half, ``leader`` (B,), ``counts`` (B, N), and ``belief`` (T, B, N) when ``record_belief``.
+    """
+    length = env.cfg.episode.length
+    chunk = min(chunk, length)
+    init = jax.jit(lambda key, b: _init(env, prober, key, b), static_argnums=1)
+
+    @jax.jit
+    def run_chunk(c: Carry) -> tuple[Carry, jax.Array | None]:
+        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None, length=chunk)
+
+    @jax.jit
+    def run_rest(c: Carry, _) -> tuple[Carry, jax.Array | None]:
+        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None,
+                            length=length % chunk)
+
+    def run(key: jax.Array, n_episodes: int, progress: Callable[[int], None] | None = None) -> dict:
+        c = init(key, n_episodes)
+        beliefs = []
+        for _ in range(length // chunk):
+            c, b = run_chunk(c)
+            beliefs.append(b)
+            if progress is not None:
+                progress(chunk)
+        if length % chunk:
+            c, b = run_rest(c, None)
+            beliefs.append(b)
+            if progress is not None:
+                progress(length % chunk)
+        es = c.state.pipeline_state
+        half = length // 2
+        ok = np.asarray(prober_lib.identified(es.counts, es.leader))
+        tti = np.asarray(c.acc.last_miss, np.float64) + 1.0
+        out = {
+            "identified": ok,
+            "return": np.asarray(c.acc.ret, np.float64),
+            "time_to_identification": np.where(ok, tti, np.nan),
+            "final_distance": np.asarray(c.state.metrics["prober_leader_distance"], np.float64),
+            "leader_mean_distance": np.asarray(c.acc.leader_dist_sum, np.float64) / half,
+            "agent_mean_distance": np.asarray(c.acc.dist_sum, np.float64) / half,
+            "leader": np.asarray(es.leader),
+            "counts": np.asarray(es.counts),
+        }
+        if record_belief:
+            out["belief"] = np.concatenate([np.asarray(b) for b in beliefs], axis=0)
+        return out
+
+    return run
+
+
+def summarise(result: dict, ctrl_dt: float) -> dict:
+    """Headline figures of a ``make_runner`` result: accuracy with its 95% Wilson interval, returns,
+    time to identification (over identified episodes), final and last-half distances."""
+    from mjx_isli.stats import wilson_interval
+
+    ok = result["identified"]
+    n = int(ok.size)
+    k = int(ok.sum())
+    lo, hi = wilson_interval(k, n)
+    tti = result["time_to_identification"][ok]
+    return {
+        "episodes": n,
+        "accuracy": k / n,
+        "accuracy_ci95": [lo, hi],
+        "return_mean": float(np.mean(result["return"])),
+        "return_std": float(np.std(result["return"])),
+        "time_to_identification_steps": float(np.mean(tti)) if tti.size else None,
+        "time_to_identification_s": float(np.mean(tti)) * ctrl_dt if tti.size else None,
+        "final_distance_mean": float(np.mean(result["final_distance"])),
+        "leader_mean_distance_last_half": float(np.mean(result["leader_mean_distance"])),
+    }
