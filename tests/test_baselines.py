@@ -1,0 +1,50 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_isli.baselines import BASELINES, make_baseline
+from mjx_isli.config import default_config
+from mjx_isli.env import make_env
+from mjx_isli.rollout import make_runner, summarise
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env(default_config())
+
+
+def test_unknown_policy_lists_valid_ones(env):
+    with pytest.raises(ValueError, match="valid policies"):
+        make_baseline("greedy", env.cfg)
+
+
+def test_oracle_identifies_the_leader(env):
+    result = make_runner(env, make_baseline("oracle", env.cfg))(jax.random.PRNGKey(0), 64)
+    s = summarise(result, env.cfg.episode.ctrl_dt)
+    assert s["accuracy"] >= 0.95 and s["leader_mean_distance_last_half"] < 0.25
+
+
+@pytest.mark.parametrize("name", sorted(set(BASELINES) - {"oracle"}))
+def test_non_oracle_probers_ignore_the_hidden_state(env, name):
+    """Changing the leader in the env state (the observation fixed) changes no non-oracle action."""
+    prober = make_baseline(name, env.cfg)
+    assert not prober.privileged
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), 8))
+    swapped = states.pipeline_state.replace(leader=(states.pipeline_state.leader + 1) % 6)
+    carry = prober.init_carry(8)
+    first = jnp.ones(8, bool)
+    key = jax.random.PRNGKey(2)
+    _, a = prober.act(carry, states.obs, first, states.pipeline_state, key)
+    _, b = prober.act(carry, states.obs, first, swapped, key)
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", sorted(BASELINES))
+def test_actions_are_valid(env, name):
+    prober = make_baseline(name, env.cfg)
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), 8))
+    _, a = prober.act(prober.init_carry(8), states.obs, jnp.ones(8, bool), states.pipeline_state,
+                      jax.random.PRNGKey(4))
+    assert a.shape == (8, 2) and a.dtype == jnp.int32
+    assert np.all((np.asarray(a) >= 0) & (np.asarray(a) < env.cfg.prober.action_bins))

@@ -1,0 +1,28 @@
+import json
+
+import pytest
+
+from mjx_isli.cli import main
+
+
+def test_rollout_json(capsys):
+    assert main(["rollout", "--policy", "oracle", "--episodes", "8", "--json", "--no-progress",
+                 "--set", "episode.length=256"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["episodes"] == 8 and out["policy"] == "oracle" and 0.0 <= out["accuracy"] <= 1.0
+    lo, hi = out["accuracy_ci95"]
+    assert lo <= out["accuracy"] <= hi
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["rollout", "--n", "1"], "swarm.n_agents"),
+    (["rollout", "--leader", "6"], "swarm.leader"),
+    (["rollout", "--backend", "bullet"], "valid backends"),
+    (["rollout", "--set", "prober.interaction_radius=-1"], "prober.interaction_radius"),
+    (["rollout", "--set", "swarm.colour=red"], "unknown key"),
+    (["rollout", "--episodes", "0"], "--episodes"),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, argv, field):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
