@@ -155,7 +155,7 @@ class ScenarioConfig:
         validate(self)
 
     def with_overrides(self, overrides: Mapping[str, Any] | None = None, **kwargs: Any) -> ScenarioConfig:
-        """A copy with nested or dotted overrides: ``{"swarm": {"n_agents": 10}}``, ``{"swarm.n_agents": 10}``."""
+        """A copy with overrides, nested ({"swarm": {"n_agents": 10}}) or dotted ({"swarm.n_agents": 10})."""
         merged = dict(overrides or {})
         merged.update(kwargs)
         return from_dict(merged, base=self)
