@@ -1,0 +1,250 @@
+"""The prober's policy (paper III-D, Fig. 2): embedding -> encoder -> actor and critic MLPs.
+
+Encoders: the paper's S5 stack (``memory=True``) or, for the ablation "does memory matter", a
+feed-forward stack of the same width and depth with a Dense layer where the SSM was (``memory=False``,
+empty carry). Actor: two independent categorical heads of ``action_bins`` logits (x and y acceleration)
+in discrete mode; a diagonal Gaussian whose mean is tanh-squashed into [-1, 1], samples clipped to
+[-1, 1] by ``to_env_action``, in continuous mode.
+
+Both modules have two entry points that share parameters:
+  ``__call__(carry, obs (T, B, N + 1, 2), first (T, B))`` over a rollout (training), and
+  ``step(carry, obs (B, N + 1, 2), first (B,))`` for one step (acting),
+each returning (carry, action distribution, value). ``first`` marks the first observation of an
+episode: the carry is reset to zeros before that step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from mjx_isli.networks.embedding import EMBEDDINGS, ObservationEmbedding, grid_side
+from mjx_isli.networks.s5 import S5Encoder, s5_initial_carry
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    memory: bool = True  # S5 encoder (paper); False gives the feed-forward ablation
+    embedding: str = "grid"  # "grid" (one bucket per entity, our reading) or "coordinate"; see embedding.py
+    n_buckets: int = 1024  # E, look-up-table entries; paper III-D
+    embed_dim: int = 8  # n_e, features per bucket; paper III-D
+    d_model: int = 256  # H, encoder width; chosen here so that the policy has the paper's ~1.1 M params
+    ssm_size: int = 256  # P, S5 state size; paper n_p = 256 (conjugate symmetry stores P/2 complex)
+    ssm_blocks: int = 8  # J, HiPPO blocks of the initial state matrix; chosen here (S5 uses 1-16)
+    n_layers: int = 5  # stacked S5 blocks; chosen here for the paper's ~1.1 M params at H = 256
+    dt_min: float = 0.001  # smallest initial step Delta, in units of one control step; S5 default
+    dt_max: float = 0.1  # largest initial step Delta, in units of one control step; S5 default
+    actor_hidden: tuple[int, ...] = (128, 64, 32)  # actor MLP widths; paper III-D
+    critic_hidden: tuple[int, ...] = (128, 64, 32)  # critic MLP widths; paper III-D
+    log_std_init: float = 0.0  # initial log std of the continuous-mode Gaussian; purejaxrl ppo_continuous
+
+    def __post_init__(self):
+        validate_network(self)
+
+
+def validate_network(cfg: NetworkConfig) -> None:
+    """Raise ValueError naming the first invalid field."""
+    if cfg.embedding not in EMBEDDINGS:
+        raise ValueError(f"network.embedding={cfg.embedding!r} is invalid: must be one of {EMBEDDINGS}")
+    for name in ("n_buckets", "embed_dim", "d_model", "ssm_size", "ssm_blocks", "n_layers"):
+        v = getattr(cfg, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"network.{name}={v!r} is invalid: must be an integer >= 1")
+    if cfg.embedding == "grid":
+        grid_side(cfg.n_buckets)
+    if cfg.ssm_size % (2 * cfg.ssm_blocks):
+        raise ValueError(f"network.ssm_size={cfg.ssm_size} is invalid: must be divisible by "
+                         f"2 * network.ssm_blocks = {2 * cfg.ssm_blocks}")
+    if not 0 < cfg.dt_min <= cfg.dt_max:
+        raise ValueError(f"network.dt_min={cfg.dt_min!r} is invalid: must satisfy 0 < dt_min <= dt_max "
+                         f"(dt_max={cfg.dt_max!r})")
+    for name in ("actor_hidden", "critic_hidden"):
+        v = getattr(cfg, name)
+        if not isinstance(v, tuple) or not all(isinstance(w, int) and w >= 1 for w in v):
+            raise ValueError(f"network.{name}={v!r} is invalid: must be a tuple of integers >= 1")
+
+
+@struct.dataclass
+class Categorical:
+    """Independent categoricals, one per action axis: logits (..., 2, K) float32."""
+
+    logits: jax.Array
+
+    def sample(self, key: jax.Array) -> jax.Array:
+        """(..., 2) int32 bin indices."""
+        return jax.random.categorical(key, self.logits).astype(jnp.int32)
+
+    def mode(self) -> jax.Array:
+        """(..., 2) int32, argmax of each head."""
+        return jnp.argmax(self.logits, axis=-1).astype(jnp.int32)
+
+    def log_prob(self, action: jax.Array) -> jax.Array:
+        """(..., 2) int32 -> (...) float32, summed over the two heads."""
+        logp = jax.nn.log_softmax(self.logits)
+        return jnp.take_along_axis(logp, action[..., None], axis=-1)[..., 0].sum(-1)
+
+    def entropy(self) -> jax.Array:
+        """(...) float32, summed over the two heads."""
+        logp = jax.nn.log_softmax(self.logits)
+        return -(jnp.exp(logp) * logp).sum((-2, -1))
+
+
+@struct.dataclass
+class DiagGaussian:
+    """Diagonal Gaussian over the two axes: mean (..., 2) in [-1, 1], log_std (..., 2), float32."""
+
+    mean: jax.Array
+    log_std: jax.Array
+
+    def sample(self, key: jax.Array) -> jax.Array:
+        """(..., 2) float32, unclipped (the log-probability refers to this value)."""
+        return self.mean + jnp.exp(self.log_std) * jax.random.normal(key, self.mean.shape)
+
+    def mode(self) -> jax.Array:
+        return self.mean
+
+    def log_prob(self, action: jax.Array) -> jax.Array:
+        z = (action - self.mean) * jnp.exp(-self.log_std)
+        return (-0.5 * z**2 - self.log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+
+    def entropy(self) -> jax.Array:
+        return (self.log_std + 0.5 * np.log(2 * np.pi * np.e)).sum(-1)
+
+
+def to_env_action(action: jax.Array, action_mode: str) -> jax.Array:
+    """What ``env.step`` takes: int32 bins unchanged, Gaussian samples clipped to [-1, 1]. (..., 2)."""
+    return action if action_mode == "discrete" else jnp.clip(action, -1.0, 1.0)
+
+
+class MLP(nn.Module):
+    """tanh MLP with orthogonal weights: sqrt(2) on hidden layers, ``final_scale`` on the output layer."""
+
+    hidden: Sequence[int]
+    out: int
+    final_scale: float
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for w in self.hidden:
+            x = nn.tanh(nn.Dense(w, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))(x))
+        return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.final_scale))(x)
+
+
+class FeedForwardBlock(nn.Module):
+    """The S5 block with its SSM replaced by a Dense layer: x + GLU(GELU(Dense(LayerNorm(x))))."""
+
+    d_model: int
+
+    @nn.compact
+    def __call__(self, u: jax.Array) -> jax.Array:
+        y = nn.gelu(nn.Dense(self.d_model)(nn.LayerNorm()(u)))
+        return u + y * nn.sigmoid(nn.Dense(self.d_model)(y))
+
+
+class FeedForwardEncoder(nn.Module):
+    """Memoryless twin of ``S5Encoder``; its carry is the empty tuple, ``resets`` are ignored."""
+
+    d_model: int
+    n_layers: int
+
+    def setup(self):
+        self.proj = nn.Dense(self.d_model)
+        self.layers = [FeedForwardBlock(self.d_model) for _ in range(self.n_layers)]
+
+    def _apply(self, e: jax.Array) -> jax.Array:
+        u = self.proj(e)
+        for layer in self.layers:
+            u = layer(u)
+        return u
+
+    def __call__(self, carry: tuple, e: jax.Array, resets: jax.Array):
+        """carry (), e (T, B, F), resets (T, B) -> (), (T, B, H)."""
+        return carry, self._apply(e)
+
+    def step(self, carry: tuple, e: jax.Array, reset: jax.Array):
+        """carry (), e (B, F), reset (B,) -> (), (B, H)."""
+        return carry, self._apply(e)
+
+
+class ActorCritic(nn.Module):
+    """Embedding, encoder and the two heads (paper Fig. 2).
+
+    Attributes:
+      cfg: the network configuration.
+      obs_low, obs_high: (N + 1, 2) observation bounds as nested tuples (see ``make_network``).
+      action_mode: "discrete" or "continuous".
+      action_bins: K, logits per axis in discrete mode.
+    """
+
+    cfg: NetworkConfig
+    obs_low: tuple[tuple[float, ...], ...]
+    obs_high: tuple[tuple[float, ...], ...]
+    action_mode: str
+    action_bins: int
+
+    def setup(self):
+        c = self.cfg
+        self.embed = ObservationEmbedding(self.obs_low, self.obs_high, c.n_buckets, c.embed_dim, c.embedding)
+        if c.memory:
+            self.encoder = S5Encoder(c.d_model, c.ssm_size, c.ssm_blocks, c.n_layers, c.dt_min, c.dt_max)
+        else:
+            self.encoder = FeedForwardEncoder(c.d_model, c.n_layers)
+        n_out = 2 * self.action_bins if self.action_mode == "discrete" else 2
+        self.actor = MLP(c.actor_hidden, n_out, final_scale=0.01)  # small last layer: purejaxrl, brax
+        self.critic = MLP(c.critic_hidden, 1, final_scale=1.0)
+        if self.action_mode == "continuous":
+            self.log_std = self.param("log_std", nn.initializers.constant(c.log_std_init), (2,))
+
+    def _heads(self, y: jax.Array) -> tuple[Categorical | DiagGaussian, jax.Array]:
+        """y (..., H) -> distribution over (..., 2) actions, value (...) float32."""
+        a = self.actor(y)
+        if self.action_mode == "discrete":
+            dist = Categorical(a.reshape(*a.shape[:-1], 2, self.action_bins))
+        else:
+            dist = DiagGaussian(jnp.tanh(a), jnp.broadcast_to(self.log_std, a.shape))
+        return dist, self.critic(y)[..., 0]
+
+    def __call__(self, carry: Any, obs: jax.Array, first: jax.Array):
+        """Over a rollout: carry, obs (T, B, N + 1, 2) float32, first (T, B) bool -> carry, dist,
+        value (T, B)."""
+        carry, y = self.encoder(carry, self.embed(obs), first)
+        return (carry, *self._heads(y))
+
+    def step(self, carry: Any, obs: jax.Array, first: jax.Array):
+        """One step: carry, obs (B, N + 1, 2) float32, first (B,) bool -> carry, dist, value (B,)."""
+        carry, y = self.encoder.step(carry, self.embed(obs), first)
+        return (carry, *self._heads(y))
+
+
+def make_network(cfg: NetworkConfig, obs_low: np.ndarray, obs_high: np.ndarray, action_mode: str,
+                 action_bins: int) -> ActorCritic:
+    """The policy for an env with bounds ``obs_low``/``obs_high`` (N + 1, 2) and the given action space."""
+    if action_mode not in ("discrete", "continuous"):
+        raise ValueError(f"episode.action_mode={action_mode!r} is invalid: "
+                         "must be 'discrete' or 'continuous'")
+    low = tuple(map(tuple, np.asarray(obs_low, np.float32).tolist()))
+    high = tuple(map(tuple, np.asarray(obs_high, np.float32).tolist()))
+    return ActorCritic(cfg, low, high, action_mode, int(action_bins))
+
+
+def initial_carry(cfg: NetworkConfig, batch_size: int) -> Any:
+    """Carry at the start of an episode: the S5 encoder's zero states, or () for the feed-forward one."""
+    return s5_initial_carry(cfg.n_layers, cfg.ssm_size, batch_size) if cfg.memory else ()
+
+
+def init_params(network: ActorCritic, key: jax.Array, n_rows: int) -> Any:
+    """Parameters of ``network`` for observations of ``n_rows`` = N + 1 rows (both entry points)."""
+    carry = initial_carry(network.cfg, 1)
+    obs = jnp.zeros((1, n_rows, 2), jnp.float32)
+    return network.init(key, carry, obs, jnp.zeros((1,), bool), method=ActorCritic.step)
+
+
+def param_count(params: Any) -> int:
+    return int(sum(np.prod(x.shape) for x in jax.tree.leaves(params)))

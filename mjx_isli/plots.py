@@ -1,0 +1,92 @@
+"""The paper's evaluation figures and more (matplotlib, PNG, no display needed).
+
+- ``training_curves``: mean episode return over training steps, one line per run (seed), with the oracle
+  prober's return as a dashed line (paper Fig. 3).
+- ``distance_histograms``: the prober's mean distance to each agent over the last 50% of each episode,
+  the leader's next to the others' (paper Fig. 4).
+- ``belief_over_time``: the belief Q of one episode, one line per agent, the leader highlighted (Fig. 5).
+- ``accuracy_vs_n``: identification accuracy with its 95% interval against the swarm size.
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+LEADER_COLOUR = "tab:green"  # the paper's figures draw the leader green, the prober red
+OTHER_COLOUR = "goldenrod"
+
+
+def _save(fig, path: str) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def training_curves(runs: dict[str, tuple[np.ndarray, np.ndarray]], oracle_return: float | None,
+                    path: str, title: str = "") -> None:
+    """runs: label -> (env steps (K,), mean episode return (K,))."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for label, (steps, ret) in runs.items():
+        ax.plot(steps, ret, label=label)
+    if oracle_return is not None:
+        ax.axhline(oracle_return, color="black", linestyle="--", label="oracle PI prober")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("mean episode return")
+    ax.set_title(title)
+    ax.legend()
+    _save(fig, path)
+
+
+def distance_histograms(result: dict, path: str, title: str = "", bins: int = 50) -> None:
+    """Histogram over episodes of the prober's mean distance to the leader vs the other agents."""
+    dist = result["agent_mean_distance"]  # (B, N)
+    leader = result["leader"]
+    is_leader = np.arange(dist.shape[1])[None, :] == leader[:, None]
+    lead, others = dist[is_leader], dist[~is_leader]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    edges = np.linspace(0.0, max(float(np.percentile(others, 99)), float(lead.max())), bins + 1)
+    ax.hist(others, bins=edges, density=True, alpha=0.6, color=OTHER_COLOUR, label="other agents")
+    ax.hist(lead, bins=edges, density=True, alpha=0.7, color=LEADER_COLOUR, label="leader")
+    ax.set_xlabel("mean prober distance over the last 50% of the episode (m)")
+    ax.set_ylabel("density")
+    ax.set_title(title or f"{dist.shape[0]} episodes")
+    ax.legend()
+    _save(fig, path)
+
+
+def belief_over_time(result: dict, ctrl_dt: float, path: str, episode: int = 0) -> None:
+    """Q_k(i) against time for one episode of a ``make_runner(..., record_belief=True)`` result."""
+    belief = result["belief"][:, episode]  # (T, N)
+    leader = int(result["leader"][episode])
+    t = np.arange(1, belief.shape[0] + 1) * ctrl_dt
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    for i in range(belief.shape[1]):
+        if i != leader:
+            ax.plot(t, belief[:, i], color=OTHER_COLOUR, alpha=0.8, lw=1)
+    ax.plot(t, belief[:, leader], color=LEADER_COLOUR, lw=2.5, label=f"leader (agent {leader})")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("belief Q")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(loc="center right")
+    _save(fig, path)
+
+
+def accuracy_vs_n(rows: dict[str, list[tuple[int, float, float, float]]], path: str) -> None:
+    """rows: prober label -> [(N, accuracy, ci_low, ci_high), ...]."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for label, pts in rows.items():
+        pts = sorted(pts)
+        n = np.array([p[0] for p in pts])
+        acc = np.array([p[1] for p in pts])
+        err = np.array([[p[1] - p[2] for p in pts], [p[3] - p[1] for p in pts]])
+        ax.errorbar(n, acc, yerr=err, marker="o", capsize=3, label=label)
+    ax.set_xlabel("swarm size N")
+    ax.set_ylabel("identification accuracy")
+    ax.set_ylim(0, 1.02)
+    ax.legend()
+    _save(fig, path)

@@ -1,0 +1,192 @@
+"""Atomic checkpoints of a PPO run: the whole RunnerState, the parameters alone, and JSON metadata.
+
+Layout: ``DIR/ckpt_<update, 9 digits>/`` with
+  state_<k>.npz   every leaf of the RunnerState (params, optimizer state, env states, policy carry, RNG,
+                  update count) in flattening order, so that a resumed run continues bit-identically;
+                  split into shards of at most ``SHARD_BYTES`` (a leaf larger than that gets its own),
+                  so that each file fits the GPU machine's 16 MiB limit on returned files;
+  params.msgpack  the network parameters alone (flax serialization), for ``load_prober``;
+  meta.json       the update and env-step counts, seed, backend, the full scenario and PPO configs, the
+                  env's observation bounds and action space, package versions, and the leaf paths.
+Each checkpoint is written into a temporary folder beside it and moved into place with ``os.replace``,
+so a crash leaves either the old set of checkpoints or the new one, never a partial folder.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import shutil
+import tempfile
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+PREFIX = "ckpt_"
+FORMAT = 1  # bump when the layout changes
+SHARD_BYTES = 12 * 2**20  # bytes per state shard; chosen here, under the device's 16 MiB per returned file
+VERSIONED_PACKAGES = ("mjx-isli", "jax", "jaxlib", "flax", "optax", "brax", "numpy", "mujoco", "mujoco-mjx")
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of the packages a run depends on (None where absent)."""
+    out: dict[str, str | None] = {}
+    for name in VERSIONED_PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _is_key(x: Any) -> bool:
+    return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _to_numpy(x: Any) -> np.ndarray:
+    return np.asarray(jax.random.key_data(x) if _is_key(x) else x)
+
+
+def _fsync_file(path: str) -> None:
+    with open(path, "rb") as f:
+        os.fsync(f.fileno())
+
+
+def save_checkpoint(directory: str, runner: Any, params: Any, meta: dict[str, Any], keep: int = 3) -> str:
+    """Write ``runner`` (any pytree), ``params`` and ``meta`` (JSON-able, with an int ``update``) atomically.
+
+    Saving an update that is already on disk is a no-op (the state is the same). Keeps the ``keep``
+    newest checkpoints. Returns the checkpoint's path.
+    """
+    os.makedirs(directory, exist_ok=True)
+    final = os.path.join(directory, f"{PREFIX}{int(meta['update']):09d}")
+    if os.path.isdir(final):
+        return final
+    flat, _ = jax.tree_util.tree_flatten_with_path(runner)
+    tmp = tempfile.mkdtemp(prefix=".tmp_ckpt_", dir=directory)
+    try:
+        shards: list[dict[str, np.ndarray]] = [{}]
+        size = 0
+        for i, (_, x) in enumerate(flat):
+            arr = _to_numpy(x)
+            if shards[-1] and size + arr.nbytes > SHARD_BYTES:
+                shards.append({})
+                size = 0
+            shards[-1][f"leaf_{i:05d}"] = arr
+            size += arr.nbytes
+        paths = [os.path.join(tmp, f"state_{k:03d}.npz") for k in range(len(shards))]
+        for path, shard in zip(paths, shards, strict=True):
+            np.savez(path, **shard)
+        params_path = os.path.join(tmp, "params.msgpack")
+        with open(params_path, "wb") as f:
+            f.write(serialization.to_bytes(jax.device_get(params)))
+        meta = dict(meta, format=FORMAT, leaves=[jax.tree_util.keystr(p) for p, _ in flat])
+        meta_path = os.path.join(tmp, "meta.json")
+        with open(meta_path, "w") as f:
+            json.dump(meta, f, indent=1, sort_keys=True)
+        for p in (*paths, params_path, meta_path):
+            _fsync_file(p)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    for old in list_checkpoints(directory)[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def list_checkpoints(directory: str) -> list[str]:
+    """Checkpoint folders in ``directory``, oldest first ([] if none or no such folder)."""
+    if not os.path.isdir(directory):
+        return []
+    names = sorted(n for n in os.listdir(directory) if n.startswith(PREFIX) and n[len(PREFIX):].isdigit())
+    return [os.path.join(directory, n) for n in names]
+
+
+def resolve_checkpoint(path: str) -> str:
+    """``path`` itself if it is a checkpoint folder, else its newest checkpoint; ValueError if none."""
+    if os.path.isfile(os.path.join(path, "meta.json")):
+        return path
+    found = list_checkpoints(path)
+    if not found:
+        raise ValueError(f"no checkpoint in {path!r} (expected {PREFIX}<update> folders with meta.json)")
+    return found[-1]
+
+
+def load_meta(path: str) -> dict[str, Any]:
+    """The metadata of the checkpoint at ``path`` (a checkpoint folder or a run folder: its newest)."""
+    with open(os.path.join(resolve_checkpoint(path), "meta.json")) as f:
+        meta = json.load(f)
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"checkpoint {path!r} has format={meta.get('format')!r}, this code reads {FORMAT}")
+    return meta
+
+
+def check_compatible(meta: dict[str, Any], expected: dict[str, Any]) -> None:
+    """ValueError naming the first field of ``expected`` (e.g. backend, n_agents) that ``meta`` differs in."""
+    for field, want in expected.items():
+        have = meta.get(field)
+        if isinstance(want, np.ndarray | list | tuple):
+            same = have is not None and np.shape(have) == np.shape(want) and np.allclose(have, want)
+        else:
+            same = have == want
+        if not same:
+            raise ValueError(f"checkpoint field {field}={have!r} does not match this run's {field}={want!r}")
+
+
+def restore_state(path: str, target: Any) -> Any:
+    """The RunnerState saved at ``path``, in the structure of ``target`` (arrays or ShapeDtypeStructs).
+
+    ValueError naming the first leaf whose shape or dtype differs, or if the structures differ.
+    """
+    path = resolve_checkpoint(path)
+    flat, treedef = jax.tree_util.tree_flatten_with_path(target)
+    data: dict[str, np.ndarray] = {}
+    for name in sorted(os.listdir(path)):
+        if name.startswith("state_") and name.endswith(".npz"):
+            with np.load(os.path.join(path, name)) as shard:
+                data.update({k: shard[k] for k in shard.files})
+    if len(data) != len(flat):
+        raise ValueError(f"checkpoint {path!r} holds {len(data)} arrays, this run's state has "
+                         f"{len(flat)}: it was made by a different configuration")
+    leaves = []
+    for i, (key_path, t) in enumerate(flat):
+        x = data[f"leaf_{i:05d}"]
+        name = jax.tree_util.keystr(key_path)
+        if _is_key(t):
+            data_shape = jax.eval_shape(jax.random.key_data, t).shape
+            if x.shape != data_shape:
+                raise ValueError(f"checkpoint leaf {name} has shape {x.shape}, expected {data_shape}")
+            leaves.append(jax.random.wrap_key_data(x, impl=jax.random.key_impl(t)))
+            continue
+        if x.shape != tuple(t.shape) or x.dtype != t.dtype:
+            raise ValueError(f"checkpoint leaf {name} is {x.dtype}{list(x.shape)}, this run expects "
+                             f"{t.dtype}{list(t.shape)}")
+        leaves.append(jnp.asarray(x))
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def restore_params(path: str, target: Any) -> Any:
+    """The network parameters saved at ``path``, in the structure of ``target`` (a params pytree)."""
+    path = resolve_checkpoint(path)
+    with open(os.path.join(path, "params.msgpack"), "rb") as f:
+        raw = serialization.msgpack_restore(f.read())
+    expected = serialization.to_state_dict(target)
+    _check_tree(raw, expected, "params")
+    return serialization.from_state_dict(target, raw)
+
+
+def _check_tree(raw: Any, expected: Any, name: str) -> None:
+    """ValueError naming the first entry of a restored state dict that differs in keys or shape."""
+    if isinstance(expected, dict):
+        if not isinstance(raw, dict) or set(raw) != set(expected):
+            have = sorted(raw) if isinstance(raw, dict) else type(raw).__name__
+            raise ValueError(f"checkpoint {name} has entries {have}, expected {sorted(expected)}")
+        for k in expected:
+            _check_tree(raw[k], expected[k], f"{name}.{k}")
+    elif np.shape(raw) != np.shape(expected):
+        raise ValueError(f"checkpoint {name} has shape {np.shape(raw)}, expected {np.shape(expected)}")

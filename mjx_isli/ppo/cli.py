@@ -1,0 +1,111 @@
+"""``isli train``: train the prober with PPO.
+
+    isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
+               [--resume DIR] [--ff] [--max-minutes M]
+
+A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
+overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one.
+``--resume DIR`` continues the newest checkpoint in DIR with the configuration stored in it; flags that
+would change that configuration are refused (ValueError naming the field). ``--out`` may equal DIR.
+
+``add_train_parser(subparsers)`` registers the subcommand on the project's argparse; ``python -m
+mjx_isli.ppo.cli train ...`` runs it stand-alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from mjx_isli.config import default_config, from_dict
+from mjx_isli.env import make_env
+from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.config import PRESETS, ppo_from_dict, preset
+from mjx_isli.ppo.runner import run_meta, run_training
+from mjx_isli.ppo.train import env_spec, make_train
+from mjx_isli.wrappers import TrainingWrapper
+
+BACKENDS = ("pointmass", "mjx")
+
+
+def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``train`` on an ``argparse`` subparsers object; the parsed args carry ``func``."""
+    p = subparsers.add_parser("train", help="train the prober with PPO (S5 policy)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--backend", choices=BACKENDS, default=None, help="physics backend (default pointmass)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="PPO preset (default paper)")
+    p.add_argument("--n", type=int, default=None, help="swarm size N (default 6)")
+    p.add_argument("--steps", type=int, default=None, help="total env steps (default: the preset's)")
+    p.add_argument("--seed", type=int, default=None, help="PRNG seed (default 0)")
+    p.add_argument("--out", required=True, help="output folder: checkpoints and TensorBoard logs")
+    p.add_argument("--resume", default=None, help="run folder (or checkpoint folder) to continue")
+    p.add_argument("--ff", action="store_true", default=None,
+                   help="feed-forward encoder instead of S5 (the memory ablation)")
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="wall-clock budget of this invocation; checkpoints and stops before passing it")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=train_command)
+    return p
+
+
+def _check_flag(flag: str, given: Any, stored: Any) -> None:
+    if given is not None and given != stored:
+        raise ValueError(f"--{flag}={given!r} conflicts with the resumed checkpoint's {flag}={stored!r}; "
+                         f"drop the flag to continue that run")
+
+
+def _preset_part(ppo: Any) -> dict[str, Any]:
+    """The PPO config less what --steps and --ff set."""
+    d = ppo.to_dict()
+    d.pop("total_steps")
+    d["network"].pop("memory")
+    return d
+
+
+def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
+    """(ScenarioConfig, PPOConfig, backend, seed) of a fresh or resumed run; ValueError on conflicts."""
+    if args.resume is not None:
+        meta = checkpoint.load_meta(args.resume)
+        ppo = ppo_from_dict(meta["ppo"])
+        scenario = from_dict(meta["scenario"])
+        _check_flag("backend", args.backend, meta["backend"])
+        _check_flag("n", args.n, meta["n_agents"])
+        _check_flag("steps", args.steps, ppo.total_steps)
+        _check_flag("seed", args.seed, meta["seed"])
+        _check_flag("ff", args.ff, not ppo.network.memory)
+        if args.preset is not None and _preset_part(preset(args.preset)) != _preset_part(ppo):
+            raise ValueError(f"--preset={args.preset!r} conflicts with the resumed checkpoint's ppo config")
+        return scenario, ppo, meta["backend"], meta["seed"]
+    ppo = preset(args.preset or "paper")
+    overrides: dict[str, Any] = {}
+    if args.steps is not None:
+        overrides["total_steps"] = args.steps
+    if args.ff:
+        overrides["network.memory"] = False
+    ppo = ppo.with_overrides(overrides)
+    return default_config(n_agents=args.n if args.n is not None else 6), ppo, args.backend or "pointmass", \
+        args.seed if args.seed is not None else 0
+
+
+def train_command(args: argparse.Namespace) -> int:
+    scenario, ppo, backend, seed = resolve_configs(args)
+    env = make_env(scenario, backend=backend)
+    trainer = make_train(TrainingWrapper(env), ppo, env_spec(env, scenario))
+    meta = run_meta(trainer, backend, scenario.to_dict(), seed)
+    max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
+    runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,
+                          progress=not args.no_progress)
+    print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="isli")
+    add_train_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""A trained policy behind the project's Prober interface (mjx_isli/policies.py).
+
+    prober = load_prober("runs/n6", env)            # greedy (argmax of each head)
+    carry = prober.init_carry(batch_size)
+    carry, action = prober.act(carry, obs, first, env_state, key)
+
+For export, ``prober.policy_fn`` is the one-step policy as a pure function of
+(params, carry, obs (B, N + 1, 2), first (B,)) -> (carry, env action (B, 2)), with ``prober.params``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_isli.networks.actor_critic import (
+    ActorCritic,
+    init_params,
+    initial_carry,
+    make_network,
+    to_env_action,
+)
+from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.config import ppo_from_dict
+from mjx_isli.ppo.rollout import policy_step
+
+
+class NetworkProber:
+    """A trained ActorCritic acting greedily (``greedy=True``) or by sampling."""
+
+    privileged = False
+
+    def __init__(self, network: ActorCritic, params: Any, greedy: bool, name: str):
+        self.network, self.params, self.greedy, self.name = network, params, greedy, name
+
+    def init_carry(self, batch_size: int) -> Any:
+        """Zero S5 states, per layer (batch_size, P/2) complex64; () for a feed-forward policy."""
+        return initial_carry(self.network.cfg, batch_size)
+
+    def act(self, carry: Any, obs: jax.Array, first: jax.Array, env_state: Any,
+            key: jax.Array) -> tuple[Any, jax.Array]:
+        """obs (B, N + 1, 2) float32, first (B,) bool -> carry, action (B, 2) as ``env.step`` takes it."""
+        del env_state  # not privileged: the policy sees only the observation
+        carry, action, _, _ = policy_step(self.network, self.params, carry, obs, first, key, self.greedy)
+        return carry, to_env_action(action, self.network.action_mode)
+
+    def policy_fn(self, params: Any, carry: Any, obs: jax.Array, first: jax.Array) -> tuple[Any, jax.Array]:
+        """Greedy one step, pure in (params, carry, obs, first): -> carry, action (B, 2)."""
+        carry, dist, _ = self.network.apply(params, carry, obs, first, method=ActorCritic.step)
+        return carry, to_env_action(dist.mode(), self.network.action_mode)
+
+
+def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | None = None) -> NetworkProber:
+    """The policy of the newest checkpoint in ``checkpoint_dir`` (or of that checkpoint folder) for ``env``.
+
+    ``env`` is a project env (``make_env``, or a wrapper of one). ValueError, naming the field, if the
+    checkpoint was made for another swarm size, backend, action space or observation bounds.
+    """
+    path = checkpoint.resolve_checkpoint(checkpoint_dir)
+    meta = checkpoint.load_meta(path)
+    expected = {"n_agents": int(env.n_agents), "action_mode": env.action_mode,
+                "action_bins": int(env.action_bins),
+                "obs_low": np.asarray(env.obs_low).tolist(), "obs_high": np.asarray(env.obs_high).tolist()}
+    backend = getattr(env, "backend", None)
+    if isinstance(backend, str):
+        expected["backend"] = backend
+    checkpoint.check_compatible(meta, expected)
+    cfg = ppo_from_dict(meta["ppo"])
+    network = make_network(cfg.network, np.asarray(meta["obs_low"], np.float32),
+                           np.asarray(meta["obs_high"], np.float32), meta["action_mode"], meta["action_bins"])
+    target = jax.eval_shape(functools.partial(init_params, network, n_rows=meta["n_agents"] + 1),
+                            jax.random.PRNGKey(0))
+    target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
+    params = checkpoint.restore_params(path, target)
+    kind = "s5" if cfg.network.memory else "ff"
+    return NetworkProber(network, params, greedy, name or f"ppo-{kind}-{meta['update']}")

@@ -1,0 +1,137 @@
+"""The host loop of a training run: jitted calls of K updates, with logs and checkpoints between them.
+
+Each host call runs ``updates_per_call`` PPO updates in one jitted scan (``Trainer.run``); between calls
+the host updates the progress bar (env steps, steps/s, return, accuracy, ETA), writes TensorBoard
+scalars under ``OUT/tb`` and one JSON line per call to ``OUT/metrics.jsonl`` (the plots read it), runs
+a greedy evaluation every ``eval_every`` calls and a checkpoint every ``checkpoint_every`` calls, at the
+end, and when the wall-clock budget runs out. A run resumed from a checkpoint continues exactly where it
+stopped: the checkpoint holds the whole RunnerState.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import Any
+
+import jax
+import numpy as np
+import tqdm
+from tensorboardX import SummaryWriter
+
+from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.train import RunnerState, Trainer
+
+# Fields of a checkpoint's metadata that must match the run that resumes it.
+COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
+                        "obs_high", "scenario", "ppo")
+
+
+def run_meta(trainer: Trainer, backend: str, scenario: dict[str, Any] | None, seed: int) -> dict[str, Any]:
+    """The static part of a run's checkpoint metadata."""
+    spec = trainer.spec
+    return {"backend": backend, "n_agents": spec.n_agents, "action_mode": spec.action_mode,
+            "action_bins": spec.action_bins, "episode_length": spec.episode_length,
+            "obs_low": np.asarray(spec.obs_low).tolist(), "obs_high": np.asarray(spec.obs_high).tolist(),
+            "scenario": scenario, "ppo": trainer.cfg.to_dict(), "seed": int(seed)}
+
+
+def restore_runner(trainer: Trainer, path: str, meta: dict[str, Any]) -> RunnerState:
+    """The RunnerState saved at ``path`` after checking it was made for this run (ValueError if not)."""
+    saved = checkpoint.load_meta(path)
+    # JSON turns tuples into lists: compare through the same round trip.
+    expected = {k: _jsonable(meta[k]) for k in COMPATIBILITY_FIELDS}
+    checkpoint.check_compatible({k: saved.get(k) for k in COMPATIBILITY_FIELDS}, expected)
+    target = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    return checkpoint.restore_state(path, target)
+
+
+def _jsonable(x: Any) -> Any:
+    return json.loads(json.dumps(x))
+
+
+def _log(writer: SummaryWriter, prefix: str, metrics: dict[str, np.ndarray], first_step: int,
+         steps_per_update: int) -> None:
+    """Write (k,) arrays of per-update metrics at the env-step count after each update."""
+    for name, values in metrics.items():
+        for i, v in enumerate(np.atleast_1d(values)):
+            writer.add_scalar(f"{prefix}/{name}", float(v), first_step + (i + 1) * steps_per_update)
+
+
+def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: str | None = None,
+                 max_seconds: float | None = None, progress: bool = True) -> RunnerState:
+    """Train until ``cfg.num_updates`` updates are done or ``max_seconds`` of wall clock would be passed.
+
+    Args:
+      trainer: from ``make_train``.
+      out_dir: where checkpoints (``ckpt_*``) and TensorBoard logs (``tb/``) go.
+      meta: ``run_meta(...)``; its ``seed`` seeds a fresh run.
+      resume: a run folder (its newest checkpoint) or a checkpoint folder to continue from.
+      max_seconds: wall-clock budget of this invocation; it stops (with a checkpoint) before a call that
+        would likely end past it (the estimate is the previous call's duration). The first call always runs.
+      progress: show the tqdm bar.
+    Returns the final RunnerState.
+    """
+    cfg = trainer.cfg
+    os.makedirs(out_dir, exist_ok=True)
+    if resume is not None:
+        runner = restore_runner(trainer, resume, meta)
+    else:
+        runner = trainer.init(jax.random.PRNGKey(meta["seed"]))
+    eval_key = jax.random.fold_in(jax.random.PRNGKey(meta["seed"]), 0x5EED)  # never used by training
+    spu = cfg.steps_per_update
+    done = int(runner.update)
+    writer = SummaryWriter(os.path.join(out_dir, "tb"))
+    jsonl = open(os.path.join(out_dir, "metrics.jsonl"), "a")  # closed in the finally clause
+    bar = tqdm.tqdm(total=cfg.num_updates * spu, initial=done * spu, unit="step", unit_scale=True,
+                    dynamic_ncols=True, disable=not progress)
+    start = time.monotonic()
+    call, last_call = 0, 0.0
+    postfix: dict[str, str] = {}
+
+    def save() -> None:
+        checkpoint.save_checkpoint(out_dir, runner, runner.train.params,
+                                   dict(meta, update=done, env_steps=done * spu,
+                                        versions=checkpoint.package_versions()))
+
+    try:
+        while done < cfg.num_updates:
+            if call and max_seconds is not None and time.monotonic() - start + last_call > max_seconds:
+                break
+            t0 = time.monotonic()
+            runner, metrics = trainer.run(runner, min(cfg.updates_per_call, cfg.num_updates - done))
+            metrics = jax.device_get(metrics)
+            last_call = time.monotonic() - t0
+            _log(writer, "train", metrics, done * spu, spu)
+            done, call = int(runner.update), call + 1
+            writer.add_scalar("perf/steps_per_second", len(metrics["loss"]) * spu / last_call, done * spu)
+            finished = metrics["episodes"] > 0
+            if finished.any():
+                postfix["return"] = f"{metrics['episode_return'][finished][-1]:.3g}"
+                postfix["acc"] = f"{metrics['accuracy'][finished][-1]:.3f}"
+            if call % cfg.eval_every == 0 or done == cfg.num_updates:
+                ev = jax.device_get(trainer.evaluate(runner.train.params, jax.random.fold_in(eval_key, done)))
+                for name, v in ev.items():
+                    writer.add_scalar(f"eval/{name.removeprefix('eval_')}", float(v), done * spu)
+                postfix["eval_acc"] = f"{float(ev['eval_accuracy']):.3f}"
+            line = {"env_steps": done * spu, "wall_s": time.monotonic() - start,
+                    "steps_per_second": len(metrics["loss"]) * spu / last_call}
+            if finished.any():
+                w = metrics["episodes"][finished]
+                line["episode_return"] = float(np.average(metrics["episode_return"][finished], weights=w))
+                line["accuracy"] = float(np.average(metrics["accuracy"][finished], weights=w))
+            if "eval_acc" in postfix and (call % cfg.eval_every == 0 or done == cfg.num_updates):
+                line.update({f"eval_{k.removeprefix('eval_')}": float(v) for k, v in ev.items()})
+            jsonl.write(json.dumps(line) + "\n")
+            jsonl.flush()
+            bar.set_postfix(postfix, refresh=False)
+            bar.update(len(metrics["loss"]) * spu)
+            if call % cfg.checkpoint_every == 0:
+                save()
+        save()
+    finally:
+        bar.close()
+        writer.close()
+        jsonl.close()
+    return runner

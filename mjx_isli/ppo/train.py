@@ -1,0 +1,219 @@
+"""PPO for the recurrent prober (paper III-D): the jitted stages and ``make_train``.
+
+Stages, each a top-level pure function with its own test:
+  ``collect_rollout`` (rollout.py)  T steps of B envs with the sampling policy;
+  ``compute_gae`` (gae.py)          advantages and value targets;
+  ``ppo_loss`` (losses.py)          the clipped objective over whole env sequences;
+  ``minibatch_update``              one Adam step on one minibatch of envs;
+  ``update_epoch``                  one shuffled pass over the rollout, minibatches split along the env axis
+                                    so that each env's sequence stays whole (the S5 scan needs it);
+  ``update_step``                   rollout + GAE + ``update_epochs`` epochs = one PPO update.
+``make_train(env, cfg, spec)`` binds them to an env and a config: ``Trainer.run(runner, k)`` scans k
+updates in one jitted call (the host logs and checkpoints between calls); ``Trainer.train(key)`` is the
+whole run as one pure function (purejaxrl style; vmappable over keys).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from mjx_isli.networks.actor_critic import (
+    ActorCritic,
+    init_params,
+    initial_carry,
+    make_network,
+    to_env_action,
+)
+from mjx_isli.ppo.config import PPOConfig
+from mjx_isli.ppo.gae import compute_gae
+from mjx_isli.ppo.losses import Batch, ppo_loss
+from mjx_isli.ppo.rollout import RolloutState, collect_rollout, episode_stats, policy_step
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """What the trainer needs to know about an env beyond its reset/step."""
+
+    obs_low: np.ndarray  # (N + 1, 2) float32, lower bound of each observation entry
+    obs_high: np.ndarray  # (N + 1, 2) float32, upper bound
+    action_mode: str  # "discrete" or "continuous"
+    action_bins: int  # K, bins per axis in discrete mode
+    episode_length: int  # control steps per episode (all episodes end at this limit)
+
+    @property
+    def n_agents(self) -> int:
+        return int(np.shape(self.obs_low)[0]) - 1
+
+
+def env_spec(env: Any, scenario: Any) -> EnvSpec:
+    """EnvSpec of a project env (``make_env``) and its ScenarioConfig."""
+    return EnvSpec(np.asarray(env.obs_low, np.float32), np.asarray(env.obs_high, np.float32),
+                   scenario.episode.action_mode, int(scenario.prober.action_bins),
+                   int(scenario.episode.length))
+
+
+@struct.dataclass
+class TrainState:
+    params: Any  # network parameters
+    opt_state: Any  # optax state (its step count drives the learning-rate schedule)
+
+
+@struct.dataclass
+class RunnerState:
+    """Everything a run carries between updates; checkpointing it makes a resume exact."""
+
+    train: TrainState
+    rollout: RolloutState
+    key: jax.Array  # (2,) uint32 PRNG key of the next update
+    update: jax.Array  # () int32, PPO updates done
+
+
+def make_lr_schedule(cfg: PPOConfig) -> optax.Schedule:
+    """Linear lr_start -> lr_end over all gradient steps of the run (paper: 5e-4 -> 5e-6)."""
+    steps = cfg.num_updates * cfg.update_epochs * cfg.num_minibatches
+    return optax.linear_schedule(cfg.lr_start, cfg.lr_end, max(steps - 1, 1))
+
+
+def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+                       optax.adam(make_lr_schedule(cfg), eps=cfg.adam_eps))
+
+
+def minibatch_update(state: TrainState, batch: Batch, network: ActorCritic,
+                     optimizer: optax.GradientTransformation, cfg: PPOConfig) -> tuple[TrainState, dict]:
+    """One gradient step on ``batch`` (T, b envs). Returns the new state and () float32 metrics."""
+    grads, metrics = jax.grad(functools.partial(ppo_loss, network=network, batch=batch, cfg=cfg),
+                              has_aux=True)(state.params)
+    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+    metrics["grad_norm"] = optax.global_norm(grads)
+    return TrainState(optax.apply_updates(state.params, updates), opt_state), metrics
+
+
+def split_minibatches(batch: Batch, key: jax.Array, num_minibatches: int) -> Batch:
+    """Shuffle the B envs and split them into ``num_minibatches`` groups of whole sequences.
+
+    Returns a Batch whose leaves gain a leading minibatch axis M: init_carry (M, B/M, ...), the
+    time-major arrays (M, T, B/M, ...).
+    """
+    n_envs = batch.advantages.shape[1]
+    perm = jax.random.permutation(key, n_envs)
+    size = n_envs // num_minibatches
+
+    def env_major(x):
+        return x[perm].reshape(num_minibatches, size, *x.shape[1:])
+
+    def time_major(x):
+        x = x[:, perm]
+        return x.reshape(x.shape[0], num_minibatches, size, *x.shape[2:]).swapaxes(0, 1)
+
+    return Batch(jax.tree.map(env_major, batch.init_carry), jax.tree.map(time_major, batch.transitions),
+                 time_major(batch.advantages), time_major(batch.targets))
+
+
+def update_epoch(state: TrainState, batch: Batch, key: jax.Array, network: ActorCritic,
+                 optimizer: optax.GradientTransformation, cfg: PPOConfig) -> tuple[TrainState, dict]:
+    """One shuffled pass over the rollout's minibatches. Returns the state and minibatch-mean metrics."""
+    minibatches = split_minibatches(batch, key, cfg.num_minibatches)
+    state, metrics = jax.lax.scan(lambda s, mb: minibatch_update(s, mb, network, optimizer, cfg),
+                                  state, minibatches)
+    return state, jax.tree.map(jnp.mean, metrics)
+
+
+def update_step(runner: RunnerState, env: Any, network: ActorCritic, optimizer: optax.GradientTransformation,
+                cfg: PPOConfig) -> tuple[RunnerState, dict]:
+    """One PPO update: rollout, GAE, ``update_epochs`` epochs. Returns the runner and () metrics."""
+    key, k_rollout, k_epochs = jax.random.split(runner.key, 3)
+    start = runner.rollout
+    rollout, tr = collect_rollout(env, network, runner.train.params, start, k_rollout, cfg.rollout_length)
+    _, _, last_value = network.apply(runner.train.params, rollout.carry, rollout.env_state.obs, rollout.first,
+                                     method=ActorCritic.step)
+    advantages, targets = compute_gae(tr.reward, tr.value, tr.done, last_value, cfg.gamma, cfg.gae_lambda)
+    batch = Batch(start.carry, tr, advantages, targets)
+    train, metrics = jax.lax.scan(lambda s, k: update_epoch(s, batch, k, network, optimizer, cfg),
+                                  runner.train, jax.random.split(k_epochs, cfg.update_epochs))
+    metrics = jax.tree.map(jnp.mean, metrics)
+    metrics.update(episode_stats(tr.done, tr.episode_return, tr.episode_identified))
+    metrics["reward"] = tr.reward.mean()
+    return RunnerState(train, rollout, key, runner.update + 1), metrics
+
+
+def evaluate(env: Any, network: ActorCritic, params: Any, key: jax.Array, n_envs: int,
+             length: int, greedy: bool = True) -> dict:
+    """``n_envs`` fresh episodes of ``length`` steps; means over those that finished (all, at the limit).
+
+    Returns () float32 ``eval_return``, ``eval_accuracy`` (fraction identified) and ``eval_episodes``.
+    """
+    k_reset, k_act = jax.random.split(key)
+    state = RolloutState(env.reset(jax.random.split(k_reset, n_envs)), initial_carry(network.cfg, n_envs),
+                         jnp.ones((n_envs,), bool))
+
+    def one_step(carry, k):
+        s, totals = carry
+        h, action, _, _ = policy_step(network, params, s.carry, s.env_state.obs, s.first, k, greedy)
+        env_state = env.step(s.env_state, to_env_action(action, network.action_mode))
+        done = env_state.done.astype(jnp.float32)
+        info = env_state.info
+        totals = totals + jnp.stack([done.sum(), (done * info["episode_return"]).sum(),
+                                     (done * info["episode_identified"]).sum()])
+        return (RolloutState(env_state, h, done > 0), totals), None
+
+    (_, totals), _ = jax.lax.scan(one_step, (state, jnp.zeros(3)), jax.random.split(k_act, length))
+    n = jnp.maximum(totals[0], 1.0)
+    return {"eval_episodes": totals[0], "eval_return": totals[1] / n, "eval_accuracy": totals[2] / n}
+
+
+class Trainer:
+    """PPO bound to one batched env (TrainingWrapper API), its EnvSpec and a PPOConfig.
+
+    ``init(key) -> RunnerState``; ``run(runner, k) -> (runner, metrics (k,))``, k updates in one jitted
+    scan; ``evaluate(params, key) -> dict``, greedy; ``train(key)``, the whole run, pure.
+    """
+
+    def __init__(self, env: Any, cfg: PPOConfig, spec: EnvSpec):
+        self.env, self.cfg, self.spec = env, cfg, spec
+        self.network = make_network(cfg.network, spec.obs_low, spec.obs_high, spec.action_mode,
+                                    spec.action_bins)
+        self.optimizer = make_optimizer(cfg)
+        self.lr_schedule = make_lr_schedule(cfg)
+        self.init = jax.jit(self._init)
+        self.run = jax.jit(self._run, static_argnums=1)
+        self.evaluate = jax.jit(self._evaluate)
+
+    def _init(self, key: jax.Array) -> RunnerState:
+        k_env, k_params, k_run = jax.random.split(key, 3)
+        params = init_params(self.network, k_params, self.spec.n_agents + 1)
+        n = self.cfg.num_envs
+        rollout = RolloutState(self.env.reset(jax.random.split(k_env, n)), initial_carry(self.cfg.network, n),
+                               jnp.ones((n,), bool))
+        return RunnerState(TrainState(params, self.optimizer.init(params)), rollout, k_run,
+                           jnp.zeros((), jnp.int32))
+
+    def _run(self, runner: RunnerState, n_updates: int) -> tuple[RunnerState, dict]:
+        def body(r, _):
+            r, metrics = update_step(r, self.env, self.network, self.optimizer, self.cfg)
+            # the step size of this update's last gradient step
+            metrics["learning_rate"] = self.lr_schedule(r.update * self.cfg.update_epochs
+                                                        * self.cfg.num_minibatches - 1)
+            return r, metrics
+
+        return jax.lax.scan(body, runner, None, length=n_updates)
+
+    def _evaluate(self, params: Any, key: jax.Array) -> dict:
+        return evaluate(self.env, self.network, params, key, self.cfg.eval_envs, self.spec.episode_length)
+
+    def train(self, key: jax.Array) -> tuple[RunnerState, dict]:
+        """The whole run, ``cfg.num_updates`` updates, as one pure function (jit/vmap it)."""
+        return self._run(self._init(key), self.cfg.num_updates)
+
+
+def make_train(env: Any, cfg: PPOConfig, spec: EnvSpec) -> Trainer:
+    """PPO on ``env`` (batched, auto-resetting: TrainingWrapper API) with config ``cfg``."""
+    return Trainer(env, cfg, spec)

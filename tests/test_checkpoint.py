@@ -1,0 +1,145 @@
+"""Checkpoints: bit-identical round trip, atomic layout, exact resume, refusals, load_prober, CLI."""
+
+import argparse
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_isli.config import default_config
+from mjx_isli.ppo import checkpoint, cli
+from mjx_isli.ppo.config import preset
+from mjx_isli.ppo.cue_env import CueEnv
+from mjx_isli.ppo.prober import load_prober
+from mjx_isli.ppo.runner import restore_runner, run_meta, run_training
+from mjx_isli.ppo.train import make_train
+
+CFG = preset("smoke").with_overrides({"network.n_buckets": 16})  # 4 updates, 2 per host call
+
+
+class WideCueEnv(CueEnv):
+    n_agents = 3  # a different swarm size: observation (4, 2)
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    env = CueEnv(length=6)
+    return make_train(env, CFG, env.spec)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(trainer, tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("full"))
+    runner = run_training(trainer, out, run_meta(trainer, "cue", None, seed=3), progress=False)
+    return out, runner
+
+
+def _assert_trees_equal(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_save_restore_is_bit_identical(trainer, uninterrupted, tmp_path, monkeypatch):
+    _, runner = uninterrupted
+    meta = dict(run_meta(trainer, "cue", None, seed=3), update=int(runner.update))
+    monkeypatch.setattr(checkpoint, "SHARD_BYTES", 4096)  # force several state shards
+    path = checkpoint.save_checkpoint(str(tmp_path), runner, runner.train.params, meta)
+    assert os.path.basename(path) == f"ckpt_{int(runner.update):09d}"
+    assert sum(n.startswith("state_") for n in os.listdir(path)) > 1
+    assert sorted(os.listdir(tmp_path)) == [os.path.basename(path)]  # no temporary folder left behind
+    restored = checkpoint.restore_state(str(tmp_path), jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
+    _assert_trees_equal(restored, runner)
+    params = checkpoint.restore_params(path, jax.tree.map(jnp.zeros_like, runner.train.params))
+    _assert_trees_equal(params, runner.train.params)
+    saved = checkpoint.load_meta(path)
+    assert saved["ppo"] == json.loads(json.dumps(CFG.to_dict())) and saved["format"] == checkpoint.FORMAT
+
+
+def test_keeps_the_newest_and_resaving_is_a_no_op(trainer, uninterrupted, tmp_path):
+    _, runner = uninterrupted
+    meta = run_meta(trainer, "cue", None, seed=3)
+    for u in range(5):
+        checkpoint.save_checkpoint(str(tmp_path), runner, runner.train.params, dict(meta, update=u), keep=3)
+    names = [os.path.basename(p) for p in checkpoint.list_checkpoints(str(tmp_path))]
+    assert names == ["ckpt_000000002", "ckpt_000000003", "ckpt_000000004"]
+    before = os.stat(os.path.join(tmp_path, names[-1], "meta.json")).st_mtime_ns
+    checkpoint.save_checkpoint(str(tmp_path), runner, runner.train.params, dict(meta, update=4), keep=3)
+    assert os.stat(os.path.join(tmp_path, names[-1], "meta.json")).st_mtime_ns == before
+
+
+def test_resumed_run_equals_uninterrupted_run(trainer, uninterrupted, tmp_path):
+    full_dir, full = uninterrupted
+    meta = run_meta(trainer, "cue", None, seed=3)
+    part = run_training(trainer, str(tmp_path), meta, max_seconds=0.0, progress=False)  # one host call
+    assert int(part.update) == CFG.updates_per_call < int(full.update) == CFG.num_updates
+    resumed = run_training(trainer, str(tmp_path), meta, resume=str(tmp_path), progress=False)
+    _assert_trees_equal(resumed, full)
+    assert any(f.startswith("events") for f in os.listdir(os.path.join(full_dir, "tb")))
+
+
+def test_checkpoint_for_another_run_is_refused(trainer, uninterrupted):
+    full_dir, _ = uninterrupted
+    with pytest.raises(ValueError, match="backend"):
+        restore_runner(trainer, full_dir, run_meta(trainer, "mjx", None, seed=3))
+    wide = WideCueEnv(length=6)
+    wide_trainer = make_train(wide, CFG, wide.spec)
+    with pytest.raises(ValueError, match="n_agents"):
+        restore_runner(wide_trainer, full_dir, run_meta(wide_trainer, "cue", None, seed=3))
+    with pytest.raises(ValueError, match="no checkpoint"):
+        checkpoint.resolve_checkpoint(os.path.join(full_dir, "tb"))
+
+
+def test_load_prober_acts_like_the_trained_policy(uninterrupted):
+    full_dir, runner = uninterrupted
+    env = CueEnv(length=6)
+    prober = load_prober(full_dir, env)
+    assert prober.privileged is False and prober.name.startswith("ppo-s5")
+    _assert_trees_equal(prober.params, runner.train.params)
+    state = env.reset(jax.random.split(jax.random.PRNGKey(0), 5))
+    first = jnp.ones((5,), bool)
+    carry, action = jax.jit(prober.act)(prober.init_carry(5), state.obs, first, state, jax.random.PRNGKey(1))
+    assert action.shape == (5, 2) and action.dtype == jnp.int32
+    carry2, action2 = jax.jit(prober.policy_fn)(prober.params, prober.init_carry(5), state.obs, first)
+    np.testing.assert_array_equal(action, action2)
+    # act closes over the params (constants to XLA), policy_fn takes them: equal up to rounding
+    for x, y in zip(jax.tree.leaves(carry), jax.tree.leaves(carry2), strict=True):
+        np.testing.assert_allclose(x, y, atol=1e-6)
+    with pytest.raises(ValueError, match="n_agents"):
+        load_prober(full_dir, WideCueEnv(length=6))
+    with pytest.raises(ValueError, match="action_mode"):
+        load_prober(full_dir, CueEnv(length=6, action_mode="continuous"))
+
+
+def _args(**kw):
+    parser = argparse.ArgumentParser()
+    cli.add_train_parser(parser.add_subparsers(dest="command"))
+    argv = ["train"] + [x for k, v in kw.items() for x in ((f"--{k}",) if v is True else (f"--{k}", str(v)))]
+    return parser.parse_args(argv)
+
+
+def test_cli_fresh_and_resumed_configs(tmp_path):
+    scenario, ppo, backend, seed = cli.resolve_configs(_args(out=tmp_path, preset="smoke", n=4, steps=1024,
+                                                             ff=True, seed=7))
+    assert scenario.swarm.n_agents == 4 and ppo.total_steps == 1024 and not ppo.network.memory
+    assert (backend, seed) == ("pointmass", 7)
+    with pytest.raises(SystemExit):  # argparse refuses an unknown preset
+        _args(out=tmp_path, preset="huge")
+    ck = tmp_path / "ckpt_000000001"
+    ck.mkdir()
+    meta = {"format": checkpoint.FORMAT, "ppo": ppo.to_dict(), "scenario": scenario.to_dict(),
+            "backend": "pointmass", "n_agents": 4, "seed": 7, "update": 1}
+    (ck / "meta.json").write_text(json.dumps(meta))
+    resumed = cli.resolve_configs(_args(out=tmp_path, resume=tmp_path))
+    assert resumed[1] == ppo and resumed[0] == default_config(n_agents=4) and resumed[2:] == ("pointmass", 7)
+    with pytest.raises(ValueError, match="--n=6"):
+        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, n=6))
+    with pytest.raises(ValueError, match="--backend='mjx'"):
+        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, backend="mjx"))
+    with pytest.raises(ValueError, match="--preset='paper'"):
+        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, preset="paper"))
