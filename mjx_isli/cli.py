@@ -101,11 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=run_rollout)
 
+    from mjx_isli.bench import add_bench_parser
     from mjx_isli.evaluate import add_eval_parser
     from mjx_isli.ppo.cli import add_train_parser
+    from mjx_isli.render import add_render_parser
 
     add_train_parser(sub)
     add_eval_parser(sub)
+    add_bench_parser(sub)
+    add_render_parser(sub)
     return parser
 
 

@@ -35,18 +35,27 @@ def _select(mask: jax.Array, a, b):
 class TrainingWrapper(Wrapper):
     """``reset(keys (B, 2))`` and ``step(state, actions (B, 2))`` over a batch, with fresh-key auto-reset.
 
-    The reset branch is taken under ``lax.cond`` on "any env done", so the reset's cost (small for point
-    masses, an ``mjx.forward`` for robots) is paid only on steps where some episode ends.
+    The reset branch is taken under ``lax.cond`` on "any env done", so the reset's cost is paid only on
+    steps where some episode ends.
+
+    ``stagger=True`` starts each env's first episode at a random step of the episode (its step counter
+    drawn uniformly in [0, length)), so that the envs' episodes end at different times: with every env
+    in the same phase of its episode, each PPO batch would hold only early or only late steps.
     """
 
-    def __init__(self, env: IsliEnv):
+    def __init__(self, env: IsliEnv, stagger: bool = False):
         super().__init__(env)
+        self.stagger = stagger
         self._reset = jax.vmap(env.reset)
         self._step = jax.vmap(env.step)
 
     def reset(self, rng: jax.Array) -> State:
         state = self._reset(rng)
         batch = rng.shape[0]
+        if self.stagger:
+            offsets = jax.random.randint(jax.random.fold_in(rng[0], 0x57A6), (batch,), 0,
+                                         self.env.cfg.episode.length, dtype=jnp.int32)
+            state = state.replace(pipeline_state=state.pipeline_state.replace(step=offsets))
         zero = jnp.zeros(batch, jnp.float32)
         info = dict(state.info, running_return=zero, **{k: zero for k in _EPISODE_KEYS})
         return state.replace(info=info)

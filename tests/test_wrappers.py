@@ -61,3 +61,16 @@ def test_episode_return_is_the_sum_of_rewards(short_env):
         total = total + state.reward
     np.testing.assert_allclose(state.info["episode_return"], total, rtol=1e-5)
     np.testing.assert_allclose(state.info["running_return"], 0.0)
+
+
+def test_stagger_desynchronises_episode_ends():
+    env = TrainingWrapper(make_env(default_config(**{"episode.length": 16})), stagger=True)
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(4), 64))
+    steps = np.asarray(state.pipeline_state.step)
+    assert steps.min() >= 0 and steps.max() < 16 and len(set(steps.tolist())) > 8
+    step = jax.jit(env.step)
+    ends = []
+    for _ in range(16):
+        state = step(state, jnp.full((64, 2), 5, jnp.int32))
+        ends.append(int(np.sum(np.asarray(state.done))))
+    assert sum(ends) == 64 and max(ends) < 64  # every env ends once, not all on the same step

@@ -91,7 +91,7 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
 def train_command(args: argparse.Namespace) -> int:
     scenario, ppo, backend, seed = resolve_configs(args)
     env = make_env(scenario, backend=backend)
-    trainer = make_train(TrainingWrapper(env), ppo, env_spec(env, scenario))
+    trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))
     meta = run_meta(trainer, backend, scenario.to_dict(), seed)
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,

@@ -1,0 +1,92 @@
+"""Regenerate the evaluation figures under eval/figures/ from committed results (no training, no GPU).
+
+    python eval/figures.py
+
+Inputs: the model cards' training logs (models/*/metrics.jsonl), the oracle's return
+(eval/baselines/pointmass_oracle_n6.json), the per-episode arrays of the leader-3 evaluation
+(eval/results/<model>/episodes_leader3.npz), and every eval/results/*/summary_*.json for accuracy vs N.
+The belief-over-time figure reruns one episode of the shipped N = 6 prober on the CPU.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+
+import jax
+import numpy as np
+
+from mjx_isli import plots
+from mjx_isli.config import default_config
+from mjx_isli.env import make_env
+from mjx_isli.ppo.prober import load_prober
+from mjx_isli.rollout import make_runner
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "eval", "figures")
+
+
+def _jsonl(path: str) -> list[dict]:
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def training_curves() -> None:
+    runs = {}
+    for path in sorted(glob.glob(os.path.join(ROOT, "models", "pointmass-n6*", "metrics.jsonl"))):
+        rows = [r for r in _jsonl(path) if "episode_return" in r]
+        label = os.path.basename(os.path.dirname(path))
+        steps = np.array([r["env_steps"] for r in rows])
+        runs[label] = (steps, np.array([r["episode_return"] for r in rows]))
+    with open(os.path.join(ROOT, "eval", "baselines", "pointmass_oracle_n6.json")) as f:
+        oracle = json.load(f)["return_mean"]
+    if runs:
+        plots.training_curves(runs, oracle, os.path.join(OUT, "training_return_n6.png"),
+                              title="point-mass, N = 6")
+
+
+def distance_histogram() -> None:
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "episodes_leader3.npz"))):
+        name = os.path.basename(os.path.dirname(path))
+        with np.load(path) as f:
+            result = {k: f[k] for k in f.files}
+        plots.distance_histograms(result, os.path.join(OUT, f"distance_histogram_{name}.png"),
+                                  title=f"{name}: {len(result['leader'])} episodes, leader = agent 3")
+
+
+def belief_over_time(model: str = "pointmass-n6") -> None:
+    path = os.path.join(ROOT, "models", model)
+    if not os.path.isdir(path):
+        return
+    env = make_env(default_config(6, **{"swarm.leader": 3}))
+    result = make_runner(env, load_prober(path, env), record_belief=True)(jax.random.PRNGKey(0), 1)
+    plots.belief_over_time(result, env.cfg.episode.ctrl_dt, os.path.join(OUT, f"belief_{model}.png"))
+
+
+def accuracy_vs_n() -> None:
+    rows: dict[str, list] = {}
+    pattern = os.path.join(ROOT, "eval", "results", "pointmass-n*", "summary_random.json")
+    for path in sorted(glob.glob(pattern)):
+        with open(path) as f:
+            s = json.load(f)
+        rows.setdefault("S5 prober (PPO)", []).append((s["n_agents"], s["accuracy"], *s["accuracy_ci95"]))
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "pointmass_*_n*.json"))):
+        with open(path) as f:
+            s = json.load(f)
+        if s["episodes"] == 1000:
+            rows.setdefault(s["policy"], []).append((s["n_agents"], s["accuracy"], *s["accuracy_ci95"]))
+    plots.accuracy_vs_n(rows, os.path.join(OUT, "accuracy_vs_n.png"))
+
+
+def main() -> None:
+    os.makedirs(OUT, exist_ok=True)
+    training_curves()
+    distance_histogram()
+    belief_over_time()
+    accuracy_vs_n()
+    print("\n".join(sorted(glob.glob(os.path.join(OUT, "*.png")))))
+
+
+if __name__ == "__main__":
+    main()
