@@ -379,7 +379,10 @@ def render_episode(env_or_cfg: IsliEnv | ScenarioConfig, prober: Prober | str, s
 
 def _mediapy_ffmpeg() -> bool:
     """Whether mediapy can run ffmpeg: the one on PATH, else the binary bundled by imageio-ffmpeg."""
-    import mediapy
+    try:
+        import mediapy  # it imports IPython, which a server image may lack
+    except ImportError:
+        return False
 
     if mediapy.video_is_available():
         return True

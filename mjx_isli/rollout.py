@@ -4,16 +4,23 @@ All B episodes start together and run the full episode length (episodes end only
 so one slot is one episode. Time is cut into chunks of ``chunk`` steps: one compiled ``lax.scan`` per
 chunk, called length / chunk times from the host, which is where the progress bar advances. No Python
 loop runs over episodes or single steps.
+
+Devices: the episodes are split evenly over every device (a 1-D mesh over ``jax.devices()``); a count
+that does not divide evenly is padded with extra episodes, which are dropped from the result. Episode i
+draws the same keys whatever the count (JAX's partitionable threefry), so results do not depend on the
+number of devices.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_isli import prober as prober_lib
 from mjx_isli.env import IsliEnv
@@ -75,19 +82,25 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     """
     length = env.cfg.episode.length
     chunk = min(chunk, length)
-    init = jax.jit(lambda key, b: _init(env, prober, key, b), static_argnums=1)
+    mesh = Mesh(np.asarray(jax.devices()), ("episodes",))
+    split = NamedSharding(mesh, PartitionSpec("episodes"))
+    carry_sharding = Carry(state=split, policy=split, first=split, acc=split,
+                           key=NamedSharding(mesh, PartitionSpec()))
+    init = jax.jit(lambda key, b: _init(env, prober, key, b), static_argnums=1, out_shardings=carry_sharding)
 
-    @jax.jit
+    # The carry is donated: each chunk's state buffers are reused for the next.
+    @functools.partial(jax.jit, donate_argnums=0)
     def run_chunk(c: Carry) -> tuple[Carry, jax.Array | None]:
         return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None, length=chunk)
 
-    @jax.jit
-    def run_rest(c: Carry, _) -> tuple[Carry, jax.Array | None]:
+    @functools.partial(jax.jit, donate_argnums=0)
+    def run_rest(c: Carry) -> tuple[Carry, jax.Array | None]:
         return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None,
                             length=length % chunk)
 
     def run(key: jax.Array, n_episodes: int, progress: Callable[[int], None] | None = None) -> dict:
-        c = init(key, n_episodes)
+        padded = -(-n_episodes // mesh.size) * mesh.size
+        c = init(key, padded)
         beliefs = []
         for _ in range(length // chunk):
             c, b = run_chunk(c)
@@ -95,26 +108,30 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             if progress is not None:
                 progress(chunk)
         if length % chunk:
-            c, b = run_rest(c, None)
+            c, b = run_rest(c)
             beliefs.append(b)
             if progress is not None:
                 progress(length % chunk)
+
+        def host(x, dtype=None) -> np.ndarray:  # the first n_episodes rows, on the host (padding dropped)
+            return np.asarray(x, dtype)[:n_episodes]
+
         es = c.state.pipeline_state
         half = length // 2
-        ok = np.asarray(prober_lib.identified(es.counts, es.leader))
-        tti = np.asarray(c.acc.last_miss, np.float64) + 1.0
+        ok = host(prober_lib.identified(es.counts, es.leader))
+        tti = host(c.acc.last_miss, np.float64) + 1.0
         out = {
             "identified": ok,
-            "return": np.asarray(c.acc.ret, np.float64),
+            "return": host(c.acc.ret, np.float64),
             "time_to_identification": np.where(ok, tti, np.nan),
-            "final_distance": np.asarray(c.state.metrics["prober_leader_distance"], np.float64),
-            "leader_mean_distance": np.asarray(c.acc.leader_dist_sum, np.float64) / half,
-            "agent_mean_distance": np.asarray(c.acc.dist_sum, np.float64) / half,
-            "leader": np.asarray(es.leader),
-            "counts": np.asarray(es.counts),
+            "final_distance": host(c.state.metrics["prober_leader_distance"], np.float64),
+            "leader_mean_distance": host(c.acc.leader_dist_sum, np.float64) / half,
+            "agent_mean_distance": host(c.acc.dist_sum, np.float64) / half,
+            "leader": host(es.leader),
+            "counts": host(es.counts),
         }
         if record_belief:
-            out["belief"] = np.concatenate([np.asarray(b) for b in beliefs], axis=0)
+            out["belief"] = np.concatenate([np.asarray(b)[:, :n_episodes] for b in beliefs], axis=0)
         return out
 
     return run

@@ -11,6 +11,12 @@ Stages, each a top-level pure function with its own test:
 ``make_train(env, cfg, spec)`` binds them to an env and a config: ``Trainer.run(runner, k)`` scans k
 updates in one jitted call (the host logs and checkpoints between calls); ``Trainer.train(key)`` is the
 whole run as one pure function (purejaxrl style; vmappable over keys).
+
+Devices: ``Trainer.init`` and ``Trainer.run`` split the env axis of the rollout state over every device
+(a 1-D mesh over ``jax.devices()``, so every GPU of the host, or of all hosts under
+``jax.distributed``) and replicate the parameters and optimizer state; jit partitions the update from
+those shardings (data parallel: each device steps its envs, gradients are reduced across devices). On one
+device this is the plain single-device program.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_isli.networks.actor_critic import (
     ActorCritic,
@@ -37,6 +44,7 @@ from mjx_isli.ppo.gae import compute_gae
 from mjx_isli.ppo.losses import Batch, ppo_loss
 from mjx_isli.ppo.rollout import RolloutState, collect_rollout, episode_stats, policy_step
 
+ENV_AXIS = "env"  # name of the mesh axis that the env batch is split over
 
 @dataclasses.dataclass(frozen=True)
 class EnvSpec:
@@ -146,14 +154,17 @@ def update_step(runner: RunnerState, env: Any, network: ActorCritic, optimizer: 
 
 
 def evaluate(env: Any, network: ActorCritic, params: Any, key: jax.Array, n_envs: int,
-             length: int, greedy: bool = True) -> dict:
+             length: int, greedy: bool = True, sharding: NamedSharding | None = None) -> dict:
     """``n_envs`` fresh episodes of ``length`` steps; means over those that finished (all, at the limit).
 
+    ``sharding``, if given, splits the env axis of the episodes' state over devices.
     Returns () float32 ``eval_return``, ``eval_accuracy`` (fraction identified) and ``eval_episodes``.
     """
     k_reset, k_act = jax.random.split(key)
     state = RolloutState(env.reset(jax.random.split(k_reset, n_envs)), initial_carry(network.cfg, n_envs),
                          jnp.ones((n_envs,), bool))
+    if sharding is not None:
+        state = jax.lax.with_sharding_constraint(state, sharding)
 
     def one_step(carry, k):
         s, totals = carry
@@ -175,6 +186,8 @@ class Trainer:
 
     ``init(key) -> RunnerState``; ``run(runner, k) -> (runner, metrics (k,))``, k updates in one jitted
     scan; ``evaluate(params, key) -> dict``, greedy; ``train(key)``, the whole run, pure.
+    ``mesh`` is the 1-D device mesh whose axis ``ENV_AXIS`` the env batch is split over (module docstring);
+    ``cfg.num_envs`` must be divisible by the device count.
     """
 
     def __init__(self, env: Any, cfg: PPOConfig, spec: EnvSpec):
@@ -183,8 +196,18 @@ class Trainer:
                                     spec.action_bins)
         self.optimizer = make_optimizer(cfg)
         self.lr_schedule = make_lr_schedule(cfg)
-        self.init = jax.jit(self._init)
-        self.run = jax.jit(self._run, static_argnums=1)
+        self.mesh = Mesh(np.asarray(jax.devices()), (ENV_AXIS,))
+        if cfg.num_envs % self.mesh.size:
+            raise ValueError(f"ppo.num_envs={cfg.num_envs} is invalid on {self.mesh.size} devices: must be "
+                             f"divisible by the device count (the envs are split evenly over the devices)")
+        self._split = NamedSharding(self.mesh, PartitionSpec(ENV_AXIS))
+        replicated = NamedSharding(self.mesh, PartitionSpec())
+        # a prefix of the RunnerState: every rollout leaf has the env axis first
+        runner_sharding = RunnerState(train=replicated, rollout=self._split, key=replicated,
+                                      update=replicated)
+        self.init = jax.jit(self._init, out_shardings=runner_sharding)
+        self.run = jax.jit(self._run, static_argnums=1, in_shardings=(runner_sharding,),
+                           out_shardings=(runner_sharding, replicated))
         self.evaluate = jax.jit(self._evaluate)
 
     def _init(self, key: jax.Array) -> RunnerState:
@@ -207,7 +230,10 @@ class Trainer:
         return jax.lax.scan(body, runner, None, length=n_updates)
 
     def _evaluate(self, params: Any, key: jax.Array) -> dict:
-        return evaluate(self.env, self.network, params, key, self.cfg.eval_envs, self.spec.episode_length)
+        # split the evaluation's envs too where they divide evenly (else each device runs them all)
+        sharding = self._split if self.cfg.eval_envs % self.mesh.size == 0 else None
+        return evaluate(self.env, self.network, params, key, self.cfg.eval_envs, self.spec.episode_length,
+                        sharding=sharding)
 
     def train(self, key: jax.Array) -> tuple[RunnerState, dict]:
         """The whole run, ``cfg.num_updates`` updates, as one pure function (jit/vmap it)."""
