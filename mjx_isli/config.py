@@ -102,7 +102,8 @@ class RewardConfig:
 
     w_belief: float = 1.0  # paper Table I
     w_alignment: float = 1.0  # paper Table I
-    w_distance: float = -0.1  # per metre; paper Table I (weight), distance in metres (chosen here)
+    w_distance: float = -0.1  # paper Table I; the distance is taken in the paper's length units
+    # (PRECURSOR_UNIT, 6.1 mm), where the weights were tuned (mjx_isli/rewards.py)
     w_smoothness: float = -0.001  # paper Table I; the L1 change is taken in the paper's action units
     # (+-50 per axis) so that the weight keeps its meaning
     reward_radius: float = 100 * PRECURSOR_UNIT  # m, R_r; paper R_r = 100 units (0.61 m)

@@ -7,8 +7,11 @@ import jax.numpy as jnp
 
 from mjx_isli.config import PRECURSOR_UNIT, RewardConfig
 
-# The paper's actions are in units of 50 per axis at a = 50; ours are in m/s^2. The smoothness term is
-# taken in the paper's units so that its weight (-0.001) keeps the scale it was tuned at.
+# The paper's simulation works in its own length unit (R_r = 100 units; a = 50 units/s^2), and Table I's
+# weights were tuned there. The distance and smoothness terms are therefore taken in those units, so that
+# each weight keeps the scale it had: in metres the distance term would be 164 times weaker, and PPO then
+# learns to keep away from the swarm (a wrong contact costs -1 a step) instead of closing in (seen here).
+PAPER_LENGTH_UNIT = PRECURSOR_UNIT  # m per paper length unit
 PAPER_ACCEL_UNIT = PRECURSOR_UNIT  # m/s^2 per paper action unit
 
 
@@ -28,8 +31,8 @@ def alignment_reward(v_prober: jax.Array, v_leader: jax.Array, near: jax.Array) 
 
 
 def distance_term(p_prober: jax.Array, p_leader: jax.Array) -> jax.Array:
-    """r3 = ||x_p - x_l||, metres (weighted by -0.1 in Table I). -> ()."""
-    return jnp.linalg.norm(p_prober - p_leader)
+    """r3 = ||x_p - x_l||, in the paper's length units (weighted by -0.1 in Table I). -> ()."""
+    return jnp.linalg.norm(p_prober - p_leader) / PAPER_LENGTH_UNIT
 
 
 def smoothness_term(prev_accel: jax.Array, accel: jax.Array, near: jax.Array) -> jax.Array:

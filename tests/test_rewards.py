@@ -20,7 +20,7 @@ def test_terms_and_weighted_total():
                                  jnp.array([0.3048, -0.0610]), cfg)
     assert float(terms["belief"]) == pytest.approx(2.0, rel=1e-6)
     assert float(terms["alignment"]) == pytest.approx(0.0, abs=1e-6)  # perpendicular velocities
-    assert float(terms["distance"]) == pytest.approx(0.5, rel=1e-6)
+    assert float(terms["distance"]) == pytest.approx(0.5 / rewards.PAPER_LENGTH_UNIT, rel=1e-6)  # 82 units
     assert float(terms["smoothness"]) == pytest.approx(60.0, rel=1e-3)  # 50 + 10 paper action units
     w = rewards.weights(cfg)
     expect = sum(w[k] * float(terms[k]) for k in terms)

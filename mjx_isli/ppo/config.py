@@ -41,6 +41,9 @@ class PPOConfig:
     max_grad_norm: float = 1.0  # global gradient-norm clip; precursor
     adam_eps: float = 1e-5  # Adam epsilon; precursor
     normalize_advantages: bool = True  # per minibatch; purejaxrl, brax
+    reward_scaling: float = 0.01  # rewards are multiplied by this before GAE (brax's reward_scaling);
+    # chosen here: Table I's distance term (-0.1 per paper length unit) makes per-step rewards of order
+    # -40 far from the leader, and value targets of order 1e3 would swamp the shared encoder's gradient
     updates_per_call: int = 4  # K, PPO updates per jitted host call (host logs and checkpoints between
     # calls); chosen here (262 K env steps per call), not measured
     eval_every: int = 8  # host calls between greedy evaluations; chosen here
@@ -78,7 +81,7 @@ def validate_ppo(cfg: PPOConfig) -> None:
         v = getattr(cfg, name)
         if not _positive_int(v):
             raise ValueError(f"ppo.{name}={v!r} is invalid: must be an integer >= 1")
-    for name in ("lr_start", "lr_end", "clip_eps", "max_grad_norm", "adam_eps"):
+    for name in ("lr_start", "lr_end", "clip_eps", "max_grad_norm", "adam_eps", "reward_scaling"):
         v = getattr(cfg, name)
         if not isinstance(v, int | float) or not v > 0:
             raise ValueError(f"ppo.{name}={v!r} is invalid: must be a number > 0")
