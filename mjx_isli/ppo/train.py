@@ -143,7 +143,8 @@ def update_step(runner: RunnerState, env: Any, network: ActorCritic, optimizer: 
     rollout, tr = collect_rollout(env, network, runner.train.params, start, k_rollout, cfg.rollout_length)
     _, _, last_value = network.apply(runner.train.params, rollout.carry, rollout.env_state.obs, rollout.first,
                                      method=ActorCritic.step)
-    advantages, targets = compute_gae(tr.reward, tr.value, tr.done, last_value, cfg.gamma, cfg.gae_lambda)
+    advantages, targets = compute_gae(tr.reward * cfg.reward_scaling, tr.value, tr.done, last_value,
+                                      cfg.gamma, cfg.gae_lambda)
     batch = Batch(start.carry, tr, advantages, targets)
     train, metrics = jax.lax.scan(lambda s, k: update_epoch(s, batch, k, network, optimizer, cfg),
                                   runner.train, jax.random.split(k_epochs, cfg.update_epochs))
