@@ -1,0 +1,87 @@
+"""Write a shipped prober's model card (MODEL_CARD.md) from its checkpoint, training log and evaluations.
+
+    python eval/model_card.py models/pointmass-n6 --hardware "..." --command "isli train ..." \
+        --eval eval/results/pointmass-n6/summary_random.json eval/results/pointmass-n6/summary_leader3.json
+
+Every figure in the card is read from those files: nothing is typed in by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+
+def _jsonl(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
+    with open(os.path.join(model_dir, "meta.json")) as f:
+        meta = json.load(f)
+    log = _jsonl(os.path.join(model_dir, "metrics.jsonl"))
+    ppo = meta["ppo"]
+    net = ppo["network"]
+    wall = log[-1]["wall_s"] if log else None
+    lines = [
+        f"# Model card: {os.path.basename(os.path.normpath(model_dir))}",
+        "",
+        "| field | value |",
+        "| --- | --- |",
+        f"| backend | {meta['backend']} |",
+        f"| swarm size N | {meta['n_agents']} |",
+        f"| policy | {'S5 (' + str(net['n_layers']) + ' blocks)' if net['memory'] else 'feed-forward'}, "
+        f"embedding {net.get('embedding', 'grid')}, {meta['action_mode']} actions |",
+        f"| PPO | {ppo['num_envs']} envs x {ppo['rollout_length']} steps, "
+        f"lr {ppo['lr_start']} -> {ppo['lr_end']} over {ppo['total_steps']:,} steps |",
+        f"| trained | {meta['env_steps']:,} env steps ({meta['update']} updates), seed {meta['seed']} |",
+        f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
+        f"| hardware | {hardware} |",
+        f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
+        f"| reproduce | `{command}` |",
+        "",
+    ]
+    if log and "episode_return" in log[-1]:
+        lines += [f"Last training call: mean episode return {log[-1]['episode_return']:.1f}, "
+                  f"training accuracy {log[-1]['accuracy']:.3f} (sampled actions).", ""]
+    for path in evals:
+        with open(path) as f:
+            s = json.load(f)
+        lo, hi = s["accuracy_ci95"]
+        leader = "random per episode" if s["leader"] is None else f"fixed, agent {s['leader']}"
+        tti = s["time_to_identification_s"]
+        lines += [
+            f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}",
+            "",
+            f"- accuracy {s['accuracy']:.4f} [95% CI {lo:.4f}, {hi:.4f}] (greedy actions)",
+            f"- return {s['return_mean']:.1f} +- {s['return_std']:.1f}",
+            f"- time to identification {tti:.1f} s (identified episodes)" if tti is not None
+            else "- time to identification: no episode identified",
+            f"- mean prober-leader distance over the last 50%: {s['leader_mean_distance_last_half']:.3f} m",
+            f"- device: {s['device']['device_kind']}; wall time {s['wall_time_s']:.1f} s",
+            f"- command: `isli eval --checkpoint {model_dir} --episodes {s['episodes']}"
+            + ("" if s["leader"] is None else f" --leader {s['leader']}") + f" --seed {s['seed']}`",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("model_dir")
+    ap.add_argument("--hardware", required=True, help="where it was trained, e.g. 'NVIDIA H100 80GB HBM3'")
+    ap.add_argument("--command", required=True, help="the command that reproduces the training")
+    ap.add_argument("--eval", nargs="*", default=[], help="summary.json files of `isli eval`")
+    args = ap.parse_args()
+    text = card(args.model_dir, args.hardware, args.command, args.eval)
+    with open(os.path.join(args.model_dir, "MODEL_CARD.md"), "w") as f:
+        f.write(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
