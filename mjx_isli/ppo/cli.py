@@ -1,7 +1,7 @@
 """``isli train``: train the prober with PPO.
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
-               [--resume DIR] [--ff] [--max-minutes M]
+               [--resume DIR] [--ff] [--max-minutes M] [--distributed]
 
 A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
 overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one.
@@ -45,6 +45,9 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget of this invocation; checkpoints and stops before passing it")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first: one process per host, the envs split over "
+                        "every host's devices (eval/PERFORMANCE.md)")
     p.set_defaults(func=train_command)
     return p
 
@@ -89,6 +92,10 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
 
 
 def train_command(args: argparse.Namespace) -> int:
+    if args.distributed:  # before any other JAX call; coordinator and process ids from the environment
+        import jax
+
+        jax.distributed.initialize()
     scenario, ppo, backend, seed = resolve_configs(args)
     env = make_env(scenario, backend=backend)
     trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))

@@ -1,0 +1,111 @@
+"""``isli bench``: the JSON's structure, the time budget, error capture. No timing is asserted."""
+
+import json
+import math
+
+import pytest
+
+from mjx_isli import bench
+from mjx_isli.cli import main
+
+
+def _finite_number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """One quick run (point-mass env only: the MJX compile alone would take half a minute here)."""
+    path = tmp_path_factory.mktemp("bench") / "bench.json"
+    argv = ["bench", "--quick", "--out", str(path), "--set", 'env_backends=["pointmass"]',
+            "--set", "latency_calls=50"]
+    assert main(argv) == 0
+    with open(path) as f:
+        return json.load(f)
+
+
+def test_header_names_the_device_versions_commit_and_arguments(quick):
+    assert quick["schema"] == "isli-bench/1" and quick["complete"] is True
+    assert quick["device"]["platform"] == "cpu" and quick["device"]["device_count"] >= 1
+    assert quick["versions"]["jax"] and "commit" in quick["git"]
+    assert quick["profile_name"] == "quick" and quick["profile"]["env_backends"] == ["pointmass"]
+    args = quick["arguments"]
+    assert args["quick"] is True and args["out"].endswith("bench.json") and args["max_seconds"] is None
+    assert args["set"] == ['env_backends=["pointmass"]', "latency_calls=50"]
+    assert quick["profile"]["latency_calls"] == 50
+
+
+def test_every_section_ran_without_errors(quick):
+    assert list(quick["sections"]) == list(bench.SECTIONS)
+    for name, sec in quick["sections"].items():
+        assert sec["status"] == "ok", (name, sec)
+        assert sec["results"] and not any("error" in r or "skipped" in r for r in sec["results"]), name
+
+
+def test_section_contents(quick):
+    s = quick["sections"]
+    env = s["env"]["results"]
+    assert {(r["backend"], r["n_agents"], r["batch"]) for r in env} == {("pointmass", 6, 16),
+                                                                         ("pointmass", 6, 64)}
+    assert all(_finite_number(r["env_steps_per_s"]) and len(r["times_s"]) == 3 for r in env)
+    assert _finite_number(s["mjc"]["results"][0]["env_steps_per_s"])
+    (train,) = s["train"]["results"]
+    assert train["preset"] == "smoke" and train["metrics_finite"] is True
+    assert _finite_number(train["env_steps_per_s"]) and _finite_number(train["rollout"]["median_s"])
+    assert {r["prober_kind"] for r in s["eval"]["results"]} == {"baseline", "s5"}
+    assert all(r["extrapolated"] and r["episodes"] == 16 for r in s["eval"]["results"])
+    (lat,) = s["latency"]["results"]
+    assert lat["params"] > 1_000_000 and _finite_number(lat["device_resident"]["median_ms"])  # paper-sized
+    flops = {r["what"]: r for r in s["flops"]["results"]}
+    assert set(flops) == {"matmul", "copy", "policy", "env_step"}
+    policy = flops["policy"]
+    assert policy["preset"] == "smoke"
+    # the update re-runs the network forward and backward for every epoch: several times the act step
+    assert policy["update"]["flops_per_env_step"] > 2 * policy["act"]["flops_per_env_step"] > 0
+
+
+def test_summary_lists_the_issue_targets(quick):
+    summary = quick["summary"]
+    assert [t["key"] for t in summary["targets"]] == [t[0] for t in bench.TARGETS]
+    by_key = {t["key"]: t for t in summary["targets"]}
+    assert by_key["train_pointmass_n6_fast"]["measured"] is None  # the quick run trains the smoke preset
+    assert _finite_number(by_key["policy_step_cpu_ms"]["measured"])
+    assert "pointmass_smoke" in summary["train"] and "float32" in summary["matmul_flop_per_s"]
+
+
+def test_no_budget_skips_every_measurement_and_still_writes_the_json(tmp_path, capsys):
+    path = tmp_path / "none.json"
+    assert main(["bench", "--quick", "--out", str(path), "--max-seconds", "0"]) == 0
+    doc = json.loads(path.read_text())
+    assert doc["complete"] is True and list(doc["sections"]) == list(bench.SECTIONS)
+    for sec in doc["sections"].values():
+        assert sec["status"] == "partial" and all("skipped" in r for r in sec["results"])
+    assert all(t["measured"] is None for t in doc["summary"]["targets"])
+    assert capsys.readouterr().out.rstrip().endswith(f"wrote {path}")
+
+
+def test_a_failing_measurement_is_recorded_and_the_next_still_runs(tmp_path):
+    report = bench.Report(str(tmp_path / "r.json"), {"device": {}})
+    sec = bench.Section(report, "env", deadline=float("inf"))
+    sec.measure({"i": 0}, lambda: 1 / 0)
+    sec.measure({"i": 1}, lambda: {"value": 2.0})
+    sec.close()
+    doc = json.loads((tmp_path / "r.json").read_text())["sections"]["env"]
+    assert doc["status"] == "partial" and "ZeroDivisionError" in doc["results"][0]["error"]
+    assert doc["results"][1]["value"] == 2.0 and not list(tmp_path.glob("*.tmp*"))
+
+
+def test_coarse_to_fine_is_a_permutation_ends_first():
+    xs = [128 * 2**k for k in range(8)]
+    order = bench._coarse_to_fine(xs)
+    assert sorted(order) == xs and order[:3] == [128, 16384, 1024]
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--sections", "env,gpu"], "unknown bench section"),
+    (["--set", "batchsize=[4]"], "unknown bench field"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, field):
+    assert main(["bench", "--quick", "--out", str(tmp_path / "x.json"), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
