@@ -127,3 +127,15 @@ def test_reset_makes_the_policy_forget_the_previous_episode():
 def test_bad_network_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         NetworkConfig(**{field: value})
+
+
+def test_positional_table_encodes_bucket_centres():
+    from mjx_isli.networks.embedding import positional_table
+
+    t = np.asarray(positional_table(1024, 8, "grid"))
+    assert t.shape == (1024, 8) and np.all(np.abs(t) <= 1.0)
+    # the first two features are the bucket's normalised cell coordinates: neighbours differ by 2/32
+    np.testing.assert_allclose(t[1, :2] - t[0, :2], [0.0, 2 / 32], atol=1e-6)
+    np.testing.assert_allclose(t[32, :2] - t[0, :2], [2 / 32, 0.0], atol=1e-6)
+    c = np.asarray(positional_table(1024, 8, "coordinate"))
+    assert np.all(np.diff(c[:, 0]) > 0)  # monotone in the bucket index

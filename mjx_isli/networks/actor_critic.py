@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_isli.networks.embedding import EMBEDDINGS, ObservationEmbedding, grid_side
+from mjx_isli.networks.embedding import EMBEDDING_INITS, EMBEDDINGS, ObservationEmbedding, grid_side
 from mjx_isli.networks.s5 import S5Encoder, s5_initial_carry
 
 
@@ -33,6 +33,8 @@ from mjx_isli.networks.s5 import S5Encoder, s5_initial_carry
 class NetworkConfig:
     memory: bool = True  # S5 encoder (paper); False gives the feed-forward ablation
     embedding: str = "grid"  # "grid" (one bucket per entity, our reading) or "coordinate"; see embedding.py
+    embedding_init: str = "positional"  # look-up-table start: "positional" (bucket centres) or "normal"
+    # (flax's random default); chosen here, see embedding.py: with "normal" PPO did not learn in 2 M steps
     n_buckets: int = 1024  # E, look-up-table entries; paper III-D
     embed_dim: int = 8  # n_e, features per bucket; paper III-D
     d_model: int = 256  # H, encoder width; chosen here so that the policy has the paper's ~1.1 M params
@@ -53,6 +55,9 @@ def validate_network(cfg: NetworkConfig) -> None:
     """Raise ValueError naming the first invalid field."""
     if cfg.embedding not in EMBEDDINGS:
         raise ValueError(f"network.embedding={cfg.embedding!r} is invalid: must be one of {EMBEDDINGS}")
+    if cfg.embedding_init not in EMBEDDING_INITS:
+        raise ValueError(f"network.embedding_init={cfg.embedding_init!r} is invalid: must be one of "
+                         f"{EMBEDDING_INITS}")
     for name in ("n_buckets", "embed_dim", "d_model", "ssm_size", "ssm_blocks", "n_layers"):
         v = getattr(cfg, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -191,7 +196,8 @@ class ActorCritic(nn.Module):
 
     def setup(self):
         c = self.cfg
-        self.embed = ObservationEmbedding(self.obs_low, self.obs_high, c.n_buckets, c.embed_dim, c.embedding)
+        self.embed = ObservationEmbedding(self.obs_low, self.obs_high, c.n_buckets, c.embed_dim, c.embedding,
+                                          c.embedding_init)
         if c.memory:
             self.encoder = S5Encoder(c.d_model, c.ssm_size, c.ssm_blocks, c.n_layers, c.dt_min, c.dt_max)
         else:

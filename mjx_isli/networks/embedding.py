@@ -11,6 +11,13 @@ Two readings of "E buckets" are offered:
   "coordinate"  one bucket per coordinate: each of the 2 (N + 1) numbers into E uniform bins,
                 giving (N + 1) x 2 x n_e features.
 One table is shared by all entities; the flattening keeps which row a vector came from.
+
+Table initialisation (``init``): "positional" (default, chosen here) starts each bucket's vector at a
+smooth encoding of the bucket's centre (its normalised coordinates and their sines and cosines), so that
+neighbouring buckets start alike and the policy can act on where an agent is before every bucket has
+been visited; the table stays fully trainable, as in the paper. "normal" is flax's default random
+initialisation (independent buckets). With "normal", PPO on the point-mass task did not improve in 2 M
+steps on a CPU, not even on the distance reward alone (seen here, 2026-12-12).
 """
 
 from __future__ import annotations
@@ -22,6 +29,24 @@ import jax
 import jax.numpy as jnp
 
 EMBEDDINGS = ("grid", "coordinate")
+EMBEDDING_INITS = ("positional", "normal")
+
+
+def positional_table(n_buckets: int, features: int, mode: str) -> jax.Array:
+    """(n_buckets, features) float32: row b encodes bucket b's centre u in [-1, 1]^d (d = 2 for "grid",
+    1 for "coordinate") as [u, sin(pi k u), cos(pi k u) for k = 1, 2, ...], cut to ``features``."""
+    if mode == "grid":
+        side = grid_side(n_buckets)
+        ij = jnp.stack(jnp.divmod(jnp.arange(n_buckets), side), axis=-1)  # (E, 2): row = cell[0]
+        u = (ij + 0.5) / side * 2.0 - 1.0
+    else:
+        u = ((jnp.arange(n_buckets) + 0.5) / n_buckets * 2.0 - 1.0)[:, None]
+    parts = [u]
+    k = 1
+    while sum(p.shape[-1] for p in parts) < features:
+        parts += [jnp.sin(jnp.pi * k * u), jnp.cos(jnp.pi * k * u)]
+        k += 1
+    return jnp.concatenate(parts, axis=-1)[:, :features].astype(jnp.float32)
 
 
 def grid_side(n_buckets: int) -> int:
@@ -59,7 +84,7 @@ class ObservationEmbedding(nn.Module):
 
     Attributes:
       obs_low, obs_high: (N + 1, 2) bounds as nested tuples (hashable, static).
-      n_buckets: E; features: n_e; mode: "grid" or "coordinate".
+      n_buckets: E; features: n_e; mode: "grid" or "coordinate"; init: "positional" or "normal".
     """
 
     obs_low: tuple[tuple[float, ...], ...]
@@ -67,11 +92,18 @@ class ObservationEmbedding(nn.Module):
     n_buckets: int
     features: int
     mode: str
+    init: str = "positional"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         low = jnp.asarray(self.obs_low, jnp.float32)
         high = jnp.asarray(self.obs_high, jnp.float32)
         idx = bucketize(obs, low, high, self.n_buckets, self.mode)
-        e = nn.Embed(self.n_buckets, self.features, name="table")(idx)
+        if self.init == "positional":
+            def table_init(key, shape, dtype=jnp.float32):
+                del key  # deterministic start
+                return positional_table(*shape, self.mode).astype(dtype)
+        else:
+            table_init = nn.initializers.variance_scaling(1.0, "fan_in", "normal", out_axis=0)
+        e = nn.Embed(self.n_buckets, self.features, embedding_init=table_init, name="table")(idx)
         return e.reshape(*idx.shape[:-1], -1)
