@@ -79,7 +79,12 @@ def main() -> None:
              "eval/results/. Accuracy: the argmax of softmax(interaction counts) at the episode's end is "
              "the leader (a tie is a miss). Return: Table I's weighted sum (distance term in the paper's "
              "length unit). Time to identification: first step from which the argmax stays on the leader, "
-             "over identified episodes. Figures: [eval/figures/](figures/).", "",
+             "over identified episodes.", "",
+             "Figures (`python eval/figures.py`): [training return](figures/training_return_n6.png) "
+             "(paper Fig. 3; one seed so far), [prober distance to the leader vs the other agents, "
+             "leader = agent 3, 10,000 episodes](figures/distance_histogram_pointmass-n6.png) (Fig. 4), "
+             "[belief over one episode](figures/belief_pointmass-n6.png) (Fig. 5), "
+             "[accuracy vs N](figures/accuracy_vs_n.png).", "",
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
