@@ -38,6 +38,16 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario field, e.g. --set prober.interaction_radius=0.3")
 
 
+def add_prober_args(p: argparse.ArgumentParser) -> None:
+    """--checkpoint PATH | --policy NAME (exactly one), and --sample."""
+    from mjx_isli.baselines import BASELINES
+
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="run directory or checkpoint folder of a trained prober")
+    src.add_argument("--policy", choices=sorted(BASELINES), help="a baseline prober by name")
+    p.add_argument("--sample", action="store_true", help="sample a checkpoint's actions, not the argmax")
+
+
 def scenario_from_args(args: argparse.Namespace):
     from mjx_isli.config import default_config
 

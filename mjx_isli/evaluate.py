@@ -17,7 +17,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from mjx_isli.baselines import BASELINES, make_baseline
+from mjx_isli.baselines import make_baseline
 from mjx_isli.env import IsliEnv, make_env
 from mjx_isli.rollout import make_runner, summarise
 
@@ -70,16 +70,13 @@ def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64
 
 
 def add_eval_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from mjx_isli.cli import add_scenario_args
+    from mjx_isli.cli import add_prober_args, add_scenario_args
 
     p = subparsers.add_parser("eval", help="evaluate a checkpoint or a baseline prober over many episodes")
     add_scenario_args(p)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="run directory or checkpoint folder of a trained prober")
-    src.add_argument("--policy", choices=sorted(BASELINES), help="a baseline prober by name")
+    add_prober_args(p)
     p.add_argument("--episodes", type=int, default=10_000)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sample", action="store_true", help="sample actions instead of taking the argmax")
     p.add_argument("--out", help="directory for summary.json, episodes.npz and plots")
     p.add_argument("--plots", action="store_true", help="also write the evaluation figures (PNG) to --out")
     p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")

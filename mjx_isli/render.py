@@ -449,15 +449,11 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_render_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from mjx_isli.baselines import BASELINES
-    from mjx_isli.cli import add_scenario_args
+    from mjx_isli.cli import add_prober_args, add_scenario_args
 
     p = subparsers.add_parser("render", help="render episodes offscreen (EGL) to an MP4 or GIF video")
     add_scenario_args(p)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="run directory or checkpoint folder of a trained prober")
-    src.add_argument("--policy", choices=sorted(BASELINES), help="a baseline prober by name")
-    p.add_argument("--sample", action="store_true", help="sample the checkpoint's actions, not the argmax")
+    add_prober_args(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episodes", type=int, default=1, help="episodes, batched, shown one after the other")
     p.add_argument("--steps", type=int, default=None, help="control steps per episode (default: all)")
