@@ -19,24 +19,13 @@ import numpy as np
 
 from mjx_isli.baselines import make_baseline
 from mjx_isli.env import IsliEnv, make_env
+from mjx_isli.ppo.checkpoint import package_versions
 from mjx_isli.rollout import make_runner, summarise
 
 
 def device_info() -> dict[str, Any]:
     d = jax.devices()[0]
     return {"platform": d.platform, "device_kind": d.device_kind, "device_count": jax.device_count()}
-
-
-def package_versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {}
-    for name in ("mjx-isli", "jax", "jaxlib", "flax", "optax", "brax", "mujoco", "mujoco-mjx", "numpy"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = None
-    return out
 
 
 def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False):

@@ -89,29 +89,22 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     init = jax.jit(lambda key, b: _init(env, prober, key, b), static_argnums=1, out_shardings=carry_sharding)
 
     # The carry is donated: each chunk's state buffers are reused for the next.
-    @functools.partial(jax.jit, donate_argnums=0)
-    def run_chunk(c: Carry) -> tuple[Carry, jax.Array | None]:
-        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None, length=chunk)
+    @functools.partial(jax.jit, static_argnums=1, donate_argnums=0)
+    def run_steps(c: Carry, steps: int) -> tuple[Carry, jax.Array | None]:
+        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None, length=steps)
 
-    @functools.partial(jax.jit, donate_argnums=0)
-    def run_rest(c: Carry) -> tuple[Carry, jax.Array | None]:
-        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None,
-                            length=length % chunk)
+    # length // chunk full chunks, then the remainder (one more compile only if there is one)
+    segments = [chunk] * (length // chunk) + ([length % chunk] if length % chunk else [])
 
     def run(key: jax.Array, n_episodes: int, progress: Callable[[int], None] | None = None) -> dict:
         padded = -(-n_episodes // mesh.size) * mesh.size
         c = init(key, padded)
         beliefs = []
-        for _ in range(length // chunk):
-            c, b = run_chunk(c)
+        for steps in segments:
+            c, b = run_steps(c, steps)
             beliefs.append(b)
             if progress is not None:
-                progress(chunk)
-        if length % chunk:
-            c, b = run_rest(c)
-            beliefs.append(b)
-            if progress is not None:
-                progress(length % chunk)
+                progress(steps)
 
         def host(x, dtype=None) -> np.ndarray:  # the first n_episodes rows, on the host (padding dropped)
             return np.asarray(x, dtype)[:n_episodes]
