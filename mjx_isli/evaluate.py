@@ -28,8 +28,10 @@ def device_info() -> dict[str, Any]:
     return {"platform": d.platform, "device_kind": d.device_kind, "device_count": jax.device_count()}
 
 
-def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False):
-    """A baseline by name, or the trained policy of a checkpoint (greedy unless ``sample``)."""
+def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False,
+                transfer: bool = False):
+    """A baseline by name, or the trained policy of a checkpoint (greedy unless ``sample``; ``transfer``:
+    the checkpoint may come from the other backend)."""
     if (policy is None) == (checkpoint is None):
         raise ValueError("give exactly one of --policy NAME or --checkpoint PATH")
     if policy is not None:
@@ -38,7 +40,7 @@ def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample
 
     if not os.path.exists(checkpoint):
         raise ValueError(f"--checkpoint {checkpoint!r} does not exist")
-    return load_prober(checkpoint, env, greedy=not sample)
+    return load_prober(checkpoint, env, greedy=not sample, transfer=transfer)
 
 
 def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64, record_belief: bool = False,
@@ -81,11 +83,12 @@ def eval_command(args: argparse.Namespace) -> int:
         raise ValueError("--plots needs --out DIR")
     cfg = scenario_from_args(args)
     env = make_env(cfg, backend=args.backend)
-    prober = make_prober(env, args.policy, args.checkpoint, args.sample)
+    prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer)
     desc = f"eval {prober.name} x{args.episodes}"
     with progress_bar(cfg.episode.length, desc, not args.no_progress) as bar:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
     summary["checkpoint"] = args.checkpoint
+    summary["transfer"] = bool(args.transfer and args.checkpoint)
     if args.out:
         os.makedirs(args.out, exist_ok=True)
         _write_json(os.path.join(args.out, "summary.json"), summary)

@@ -24,6 +24,10 @@ class WideCueEnv(CueEnv):
     n_agents = 3  # a different swarm size: observation (4, 2)
 
 
+class OtherBackendCueEnv(CueEnv):
+    backend = "mjx"  # the same spaces as the "cue" checkpoint, another backend
+
+
 @pytest.fixture(scope="module")
 def trainer():
     env = CueEnv(length=6)
@@ -114,6 +118,12 @@ def test_load_prober_acts_like_the_trained_policy(uninterrupted):
         load_prober(full_dir, WideCueEnv(length=6))
     with pytest.raises(ValueError, match="action_mode"):
         load_prober(full_dir, CueEnv(length=6, action_mode="continuous"))
+    with pytest.raises(ValueError, match="backend"):
+        load_prober(full_dir, OtherBackendCueEnv(length=6))
+    moved = load_prober(full_dir, OtherBackendCueEnv(length=6), transfer=True)  # cross-backend evaluation
+    _assert_trees_equal(moved.params, runner.train.params)
+    with pytest.raises(ValueError, match="n_agents"):  # transfer waives the backend only
+        load_prober(full_dir, WideCueEnv(length=6), transfer=True)
 
 
 def _args(**kw):

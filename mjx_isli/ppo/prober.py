@@ -54,11 +54,14 @@ class NetworkProber:
         return carry, to_env_action(dist.mode(), self.network.action_mode)
 
 
-def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | None = None) -> NetworkProber:
+def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | None = None,
+                transfer: bool = False) -> NetworkProber:
     """The policy of the newest checkpoint in ``checkpoint_dir`` (or of that checkpoint folder) for ``env``.
 
     ``env`` is a project env (``make_env``, or a wrapper of one). ValueError, naming the field, if the
     checkpoint was made for another swarm size, backend, action space or observation bounds.
+    ``transfer=True`` accepts a checkpoint of the other backend (point mass -> MJX and back: both backends
+    share the observation and action spaces, which are still checked).
     """
     path = checkpoint.resolve_checkpoint(checkpoint_dir)
     meta = checkpoint.load_meta(path)
@@ -66,7 +69,7 @@ def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | 
                 "action_bins": int(env.action_bins),
                 "obs_low": np.asarray(env.obs_low).tolist(), "obs_high": np.asarray(env.obs_high).tolist()}
     backend = getattr(env, "backend", None)
-    if isinstance(backend, str):
+    if isinstance(backend, str) and not transfer:
         expected["backend"] = backend
     checkpoint.check_compatible(meta, expected)
     cfg = ppo_from_dict(meta["ppo"])
