@@ -14,7 +14,7 @@ from mjx_isli.ppo import checkpoint, cli
 from mjx_isli.ppo.config import preset
 from mjx_isli.ppo.cue_env import CueEnv
 from mjx_isli.ppo.prober import load_prober
-from mjx_isli.ppo.runner import restore_runner, run_meta, run_training
+from mjx_isli.ppo.runner import init_from_checkpoint, restore_runner, run_meta, run_training
 from mjx_isli.ppo.train import make_train
 
 CFG = preset("smoke").with_overrides({"network.n_buckets": 16})  # 4 updates, 2 per host call
@@ -97,6 +97,25 @@ def test_checkpoint_for_another_run_is_refused(trainer, uninterrupted):
         restore_runner(wide_trainer, full_dir, run_meta(wide_trainer, "cue", None, seed=3))
     with pytest.raises(ValueError, match="no checkpoint"):
         checkpoint.resolve_checkpoint(os.path.join(full_dir, "tb"))
+    with pytest.raises(ValueError, match="n_agents"):  # fine-tuning needs the same spaces
+        init_from_checkpoint(wide_trainer, wide_trainer.init(jax.random.PRNGKey(0)), full_dir,
+                             run_meta(wide_trainer, "cue", None, seed=3))
+
+
+def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tmp_path):
+    full_dir, full = uninterrupted
+    meta = run_meta(trainer, "mjx", None, seed=4)  # another backend and seed: a transfer run
+    fresh = trainer.init(jax.random.PRNGKey(4))
+    started, source = init_from_checkpoint(trainer, fresh, full_dir, meta)
+    _assert_trees_equal(started.train.params, full.train.params)
+    _assert_trees_equal(started.train.opt_state, fresh.train.opt_state)  # a fresh optimiser
+    _assert_trees_equal(started.rollout, fresh.rollout)
+    assert source["backend"] == "cue" and source["env_steps"] == CFG.num_updates * CFG.steps_per_update
+    run_training(trainer, str(tmp_path), meta, max_seconds=0.0, progress=False, init_from=full_dir)
+    saved = checkpoint.load_meta(str(tmp_path))
+    assert saved["backend"] == "mjx" and saved["init_from"]["backend"] == "cue"
+    with pytest.raises(ValueError, match="exclude each other"):
+        run_training(trainer, str(tmp_path), meta, resume=full_dir, init_from=full_dir, progress=False)
 
 
 def test_load_prober_acts_like_the_trained_policy(uninterrupted):

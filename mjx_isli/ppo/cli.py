@@ -1,12 +1,14 @@
 """``isli train``: train the prober with PPO.
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
-               [--resume DIR] [--ff] [--max-minutes M] [--distributed]
+               [--resume DIR | --init CKPT] [--ff] [--max-minutes M] [--distributed]
 
 A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
 overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one.
 ``--resume DIR`` continues the newest checkpoint in DIR with the configuration stored in it; flags that
 would change that configuration are refused (ValueError naming the field). ``--out`` may equal DIR.
+``--init CKPT`` starts a fresh run from the network parameters of a checkpoint (fine-tuning: e.g. the
+point-mass prober on the MJX backend), with a fresh optimiser; the swarm size and spaces must match.
 
 ``add_train_parser(subparsers)`` registers the subcommand on the project's argparse; ``python -m
 mjx_isli.ppo.cli train ...`` runs it stand-alone.
@@ -40,6 +42,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="PRNG seed (default 0)")
     p.add_argument("--out", required=True, help="output folder: checkpoints and TensorBoard logs")
     p.add_argument("--resume", default=None, help="run folder (or checkpoint folder) to continue")
+    p.add_argument("--init", default=None, metavar="CKPT",
+                   help="start from this checkpoint's network parameters (fine-tune; e.g. point mass -> MJX)")
     p.add_argument("--ff", action="store_true", default=None,
                    help="feed-forward encoder instead of S5 (the memory ablation)")
     p.add_argument("--max-minutes", type=float, default=None,
@@ -102,7 +106,7 @@ def train_command(args: argparse.Namespace) -> int:
     meta = run_meta(trainer, backend, scenario.to_dict(), seed)
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, init_from=args.init)
     print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
     return 0
 

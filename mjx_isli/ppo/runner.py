@@ -21,7 +21,7 @@ import tqdm
 from tensorboardX import SummaryWriter
 
 from mjx_isli.ppo import checkpoint
-from mjx_isli.ppo.train import RunnerState, Trainer
+from mjx_isli.ppo.train import RunnerState, Trainer, TrainState
 
 # Fields of a checkpoint's metadata that must match the run that resumes it.
 COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
@@ -47,6 +47,29 @@ def restore_runner(trainer: Trainer, path: str, meta: dict[str, Any]) -> RunnerS
     return checkpoint.restore_state(path, target)
 
 
+# Fields that a checkpoint must share with a run that starts from its parameters (``init_from``): the
+# network's input and output spaces. The backend, scenario and PPO settings may differ (fine-tuning a
+# point-mass prober on MJX); the network's shapes are checked leaf by leaf when the parameters load.
+INIT_FIELDS = ("n_agents", "action_mode", "action_bins", "obs_low", "obs_high")
+
+
+def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
+                         meta: dict[str, Any]) -> tuple[RunnerState, dict[str, Any]]:
+    """``runner`` with the network parameters of the checkpoint at ``path`` and a fresh optimiser state.
+
+    Returns (runner, provenance) where provenance names the source (path, backend, env steps) for the
+    new run's metadata. ValueError naming the field if the checkpoint's spaces differ from this run's.
+    """
+    saved = checkpoint.load_meta(path)
+    checkpoint.check_compatible({k: saved.get(k) for k in INIT_FIELDS},
+                                {k: _jsonable(meta[k]) for k in INIT_FIELDS})
+    params = checkpoint.restore_params(path, jax.device_get(runner.train.params))
+    train = TrainState(params, trainer.optimizer.init(params))
+    source = {"checkpoint": os.path.normpath(path), "backend": saved.get("backend"),
+              "env_steps": saved.get("env_steps"), "seed": saved.get("seed")}
+    return runner.replace(train=train), source
+
+
 def _jsonable(x: Any) -> Any:
     return json.loads(json.dumps(x))
 
@@ -60,7 +83,8 @@ def _log(writer: SummaryWriter, prefix: str, metrics: dict[str, np.ndarray], fir
 
 
 def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: str | None = None,
-                 max_seconds: float | None = None, progress: bool = True) -> RunnerState:
+                 max_seconds: float | None = None, progress: bool = True,
+                 init_from: str | None = None) -> RunnerState:
     """Train until ``cfg.num_updates`` updates are done or ``max_seconds`` of wall clock would be passed.
 
     Args:
@@ -71,14 +95,22 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
       max_seconds: wall-clock budget of this invocation; it stops (with a checkpoint) before a call that
         would likely end past it (the estimate is the previous call's duration). The first call always runs.
       progress: show the tqdm bar.
+      init_from: a checkpoint whose network parameters a fresh run starts from (fine-tuning, e.g. a
+        point-mass prober on the MJX backend); the optimiser and everything else start fresh, and the
+        checkpoints' metadata record the source under ``init_from``.
     Returns the final RunnerState.
     """
+    if resume is not None and init_from is not None:
+        raise ValueError("--resume and --init exclude each other: a resumed run already has its parameters")
     cfg = trainer.cfg
     os.makedirs(out_dir, exist_ok=True)
     if resume is not None:
         runner = restore_runner(trainer, resume, meta)
     else:
         runner = trainer.init(jax.random.PRNGKey(meta["seed"]))
+        if init_from is not None:
+            runner, source = init_from_checkpoint(trainer, runner, init_from, meta)
+            meta = dict(meta, init_from=source)
     eval_key = jax.random.fold_in(jax.random.PRNGKey(meta["seed"]), 0x5EED)  # never used by training
     spu = cfg.steps_per_update
     done = int(runner.update)
