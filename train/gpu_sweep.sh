@@ -4,9 +4,10 @@
 # leader. Each run leaves OUT_DIR/run_<tag>.tar (meta.json, params.msgpack, metrics.jsonl,
 # summary_random.json, train.log); the host unpacks it into models/ and eval/results/.
 #
-#   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:ff]
+#   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:ff|:mjx]
 #   e.g. train/gpu_sweep.sh "$OUT" 2.0 10:0 20:0 30:0        (tags n10_s0, n20_s0, n30_s0)
 #        train/gpu_sweep.sh "$OUT" 1.5 6:0:ff 6:1            (the feed-forward ablation, a second seed)
+#        INIT=models/pointmass-n6 train/gpu_sweep.sh "$OUT" 4 6:0:mjx   (MJX, fine-tuned from INIT)
 #
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run.
@@ -27,15 +28,19 @@ for spec in "$@"; do
   IFS=: read -r n seed kind <<< "$spec"
   tag=n${n}_s${seed}${kind:+_$kind}
   ff=(); [[ $kind == ff ]] && ff=(--ff)
+  backend=pointmass; [[ $kind == mjx ]] && backend=mjx
+  init=(); [[ $kind == mjx && -n ${INIT:-} ]] && init=(--init "$INIT")
   keep=/tmp/keep_$tag run=/tmp/run_$tag
   rm -rf "$keep" "$run" && mkdir -p "$keep"
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
-  python3 -m mjx_isli.cli train --preset "${PRESET:-fast}" --n "$n" --seed "$seed" "${ff[@]}" \
+  python3 -m mjx_isli.cli train --preset "${PRESET:-fast}" --backend "$backend" --n "$n" --seed "$seed" \
+    "${ff[@]}" "${init[@]}" \
     --steps "${STEPS:-500000000}" --max-minutes "$minutes" --out "$run" --no-progress 2>&1 \
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
-  python3 -m mjx_isli.cli eval --checkpoint "$run" --n "$n" --episodes "$episodes" --no-progress \
+  python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
+    --no-progress \
     --out "/tmp/eval_$tag" > /dev/null 2>> "$keep/train.log" \
     && cp "/tmp/eval_$tag/summary.json" "$keep/summary_random.json"
   tar -cf "$out/run_$tag.tar" -C "$keep" .
