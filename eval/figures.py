@@ -70,7 +70,10 @@ def accuracy_vs_n() -> None:
     for path in sorted(glob.glob(pattern)):
         with open(path) as f:
             s = json.load(f)
-        rows.setdefault("S5 prober (PPO)", []).append((s["n_agents"], s["accuracy"], *s["accuracy_ci95"]))
+        with open(os.path.join(ROOT, "models", os.path.basename(os.path.dirname(path)), "meta.json")) as f:
+            memory = json.load(f)["ppo"]["network"]["memory"]
+        label = "S5 prober (PPO)" if memory else "feed-forward prober (PPO)"
+        rows.setdefault(label, []).append((s["n_agents"], s["accuracy"], *s["accuracy_ci95"]))
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "pointmass_*_n*.json"))):
         with open(path) as f:
             s = json.load(f)

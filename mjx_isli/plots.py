@@ -76,17 +76,20 @@ def belief_over_time(result: dict, ctrl_dt: float, path: str, episode: int = 0) 
     _save(fig, path)
 
 
-def accuracy_vs_n(rows: dict[str, list[tuple[int, float, float, float]]], path: str) -> None:
-    """rows: prober label -> [(N, accuracy, ci_low, ci_high), ...]."""
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+def accuracy_vs_n(rows: dict[str, list[tuple[int, float, float, float]]], path: str,
+                  reference: str = "oracle") -> None:
+    """rows: prober label -> [(N, accuracy, ci_low, ci_high), ...]; the ``reference`` row (the oracle, which
+    knows the leader) is drawn as a dashed line so that points near 1.0 stay visible."""
+    fig, ax = plt.subplots(figsize=(8, 3.6))
     for label, pts in rows.items():
         pts = sorted(pts)
         n = np.array([p[0] for p in pts])
         acc = np.array([p[1] for p in pts])
         err = np.array([[p[1] - p[2] for p in pts], [p[3] - p[1] for p in pts]])
-        ax.errorbar(n, acc, yerr=err, marker="o", capsize=3, label=label)
+        style = dict(color="black", linestyle="--", marker="") if label == reference else dict(marker="o")
+        ax.errorbar(n, acc, yerr=err, capsize=3, label=label, **style)
     ax.set_xlabel("swarm size N")
     ax.set_ylabel("identification accuracy")
     ax.set_ylim(0, 1.02)
-    ax.legend()
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")  # outside: no point hidden
     _save(fig, path)

@@ -1,0 +1,81 @@
+"""Unpack a GPU run's archive (train/gpu_sweep.sh's run_<tag>.tar) into models/ and eval/results/.
+
+    python eval/ingest.py RUN.tar NAME [--hardware "one NVIDIA H100"]
+
+writes models/NAME/{meta.json, params.msgpack, metrics.jsonl, MODEL_CARD.md} and
+eval/results/NAME/{summary_*.json, train_<device>.log}. The summaries' "checkpoint" field (the device's
+scratch folder) becomes models/NAME, the path the table's commands use; nothing else is changed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import re
+import subprocess
+import sys
+import tarfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MODEL_FILES = ("meta.json", "params.msgpack", "metrics.jsonl")
+
+
+def _slug(device: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "", device.lower().replace("nvidia", ""))
+
+
+def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
+    """Returns (model dir, results dir, the summary files written, the device's name)."""
+    model_dir = os.path.join(ROOT, "models", name)
+    results_dir = os.path.join(ROOT, "eval", "results", name)
+    os.makedirs(model_dir, exist_ok=True)
+    os.makedirs(results_dir, exist_ok=True)
+    summaries, device, log = [], "", b""
+    with tarfile.open(archive) as tar:
+        for member in tar.getmembers():
+            base = os.path.basename(member.name)
+            if not member.isfile():
+                continue
+            data = tar.extractfile(member).read()
+            if base in MODEL_FILES:
+                with open(os.path.join(model_dir, base), "wb") as f:
+                    f.write(data)
+            elif base.startswith("summary_") and base.endswith(".json"):
+                s = json.loads(data)
+                s["checkpoint"] = f"models/{name}"
+                device = s.get("device", {}).get("device_kind", device)
+                path = os.path.join(results_dir, base)
+                with open(path, "w") as f:
+                    json.dump(s, f, indent=2)
+                    f.write("\n")
+                summaries.append(path)
+            elif base == "train.log":
+                log = data
+    if log:  # the device's scratch run folder becomes the conventional runs/NAME
+        log = re.sub(rb"/tmp/run_[A-Za-z0-9_]+", f"runs/{name}".encode(), log)
+        first = io.BytesIO(log).readline().decode().split(",")[0].strip()
+        device = device or first
+        with open(os.path.join(results_dir, f"train_{_slug(device) or 'gpu'}.log"), "wb") as f:
+            f.write(log)
+    return model_dir, results_dir, summaries, device
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("archive")
+    p.add_argument("name", help="the model's folder name, e.g. pointmass-n10")
+    p.add_argument("--command", required=True, help="the training command, for the model card")
+    args = p.parse_args(argv)
+    model_dir, _, summaries, device = ingest(args.archive, args.name)
+    rel = [os.path.relpath(x, ROOT) for x in (model_dir, *summaries)]  # the card quotes these paths
+    card = [sys.executable, os.path.join("eval", "model_card.py"), rel[0], "--hardware", f"one {device}",
+            "--command", args.command, "--eval", *rel[1:]]
+    subprocess.run(card, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    print(f"{args.name}: {device}; " + ", ".join(os.path.relpath(s, ROOT) for s in summaries))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
