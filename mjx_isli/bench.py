@@ -12,7 +12,8 @@ Sections (``--sections``; all by default, run in this order):
            updates included), split into the rollout (``collect_rollout`` alone, jitted) and the rest.
   eval     wall time of ``rollout.make_runner`` over E full-length episodes with a baseline prober and a
            freshly initialised S5 prober, scaled to 10,000 episodes where fewer ran (``extrapolated``).
-  latency  one greedy step of the paper-sized policy (``NetworkProber.policy_fn``), batch 1, on the CPU.
+  latency  one greedy step of the paper-sized policy (``NetworkProber.policy_fn``), batch 1, on the CPU,
+           and of its numpy export (``deploy.NumpyPolicy``).
   flops    XLA's count of FLOPs and bytes per env step (act step, PPO update, point-mass env step), the
            device's measured float32 (default precision) and bf16 matmul rates and copy bandwidth.
 
@@ -338,8 +339,11 @@ def eval_time(backend: str, n: int, prober_kind: str, episodes: int, repeats: in
 def policy_latency(device: Any, calls: int, n: int = 6, network_preset: str = "paper") -> dict[str, Any]:
     """One greedy step of a fresh ``network_preset`` policy, batch 1, on ``device``, the carry threaded
     through the calls. ``device_resident``: inputs already on the device, the action waited for;
-    ``numpy_io``: a numpy observation in and the action back as numpy (a controller's loop)."""
+    ``numpy_io``: a numpy observation in and the action back as numpy (a controller's loop);
+    ``numpy_deploy`` (CPU rows only: numpy runs on the host whatever ``device`` is): the same policy
+    exported to ``deploy.NumpyPolicy``, the JAX-free one-step policy the robots run."""
     from mjx_isli.config import default_config
+    from mjx_isli.deploy import NumpyPolicy, export_arrays
     from mjx_isli.env import make_env
 
     env = make_env(default_config(n))
@@ -361,6 +365,10 @@ def policy_latency(device: Any, calls: int, n: int = 6, network_preset: str = "p
     out["device_resident"] = _latency_ms(lambda c, f: jax.block_until_ready(fn(params, c, obs, f)), carry,
                                          first, later, calls)
     out["numpy_io"] = _latency_ms(numpy_io, carry, np.ones(1, bool), np.zeros(1, bool), calls)
+    if device.platform == "cpu":
+        deployed = NumpyPolicy(export_arrays(prober.network, prober.params, env.cfg, {"checkpoint": None}))
+        out["numpy_deploy"] = _latency_ms(lambda c, f: deployed.step(c, obs_np[0], f), deployed.reset(),
+                                          True, False, calls)
     return out
 
 
@@ -499,13 +507,16 @@ def git_commit() -> dict[str, Any]:
         digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
     source = {"source_sha256": digest.hexdigest()}
     try:
+        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=root, capture_output=True,
+                             text=True, timeout=10)
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                               timeout=10)
         status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
                                 capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None, **source}
-    if head.returncode:
+    # a copied tree (git archive) inside another checkout must not report that checkout's commit
+    if head.returncode or top.returncode or Path(top.stdout.strip()).resolve() != root:
         return {"commit": None, "dirty": None, **source}
     dirty = None if status.returncode else bool(status.stdout.strip())
     return {"commit": head.stdout.strip(), "dirty": dirty, **source}
@@ -715,6 +726,8 @@ def summarise(doc: dict[str, Any]) -> dict[str, Any]:
                                     for r in _ok_rows(doc, "eval")}
     lat = {r["platform"]: r["device_resident"]["median_ms"] for r in _ok_rows(doc, "latency")}
     s["policy_step_ms"] = lat
+    s["policy_step_numpy_ms"] = {r["platform"]: {k: r["numpy_deploy"][k] for k in ("median_ms", "p90_ms")}
+                                 for r in _ok_rows(doc, "latency") if "numpy_deploy" in r}
     s["policy_flops_per_env_step"] = {k: {"act": v["act"]["flops_per_env_step"],
                                           "update": v["update"]["flops_per_env_step"]}
                                       for k, v in policy.items()}
@@ -769,6 +782,9 @@ def table(doc: dict[str, Any]) -> str:
         lines.append(f"  eval {key:18s} {_fmt(v):>7s} s per 10k x 1024 steps")
     for key, v in s.get("policy_step_ms", {}).items():
         lines.append(f"  policy step batch 1, {key}: {_fmt(v)} ms")
+    for key, v in s.get("policy_step_numpy_ms", {}).items():
+        lines.append(f"  policy step batch 1, numpy deploy ({key}): {_fmt(v['median_ms'])} ms "
+                     f"(p90 {_fmt(v['p90_ms'])})")
     for key, v in s.get("policy_flops_per_env_step", {}).items():
         lines.append(f"  FLOPs/env step {key}: act {_fmt(v['act'])}, update {_fmt(v['update'])}")
     for dtype, v in s.get("matmul_flop_per_s", {}).items():

@@ -1,4 +1,4 @@
-"""Command-line entry point ``isli``: rollout, train, eval, bench, render.
+"""Command-line entry point ``isli``: rollout, train, eval, bench, render, export.
 
 Each subcommand registers its own parser; errors in user input (bad config values, unknown names,
 mismatched checkpoints) become one line on stderr and exit code 2.
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import Any
 
@@ -31,8 +32,10 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", default="pointmass", help="physics backend: pointmass | mjx")
-    p.add_argument("--n", type=int, default=6, help="swarm size N (leader included)")
+    p.add_argument("--backend", default=None,
+                   help="physics backend: pointmass | mjx (default: the checkpoint's, else pointmass)")
+    p.add_argument("--n", type=int, default=None,
+                   help="swarm size N, leader included (default: the checkpoint's, else 6)")
     p.add_argument("--leader", type=int, default=None, help="fix the leader's index (default: random)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set prober.interaction_radius=0.3")
@@ -51,8 +54,22 @@ def add_prober_args(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace):
+    """The scenario of --n, --leader and --set; fills in --n and --backend where they were not given:
+    from ``--checkpoint``'s metadata if there is one, else N = 6 on the point-mass backend."""
     from mjx_isli.config import default_config
 
+    meta: dict = {}
+    checkpoint = getattr(args, "checkpoint", None)
+    if checkpoint is not None and (args.n is None or args.backend is None):
+        from mjx_isli.ppo.checkpoint import load_meta
+
+        if not os.path.exists(checkpoint):
+            raise ValueError(f"--checkpoint {checkpoint!r} does not exist")
+        meta = load_meta(checkpoint)
+    if args.n is None:
+        args.n = int(meta.get("n_agents", 6))
+    if args.backend is None:
+        args.backend = meta.get("backend", "pointmass")
     overrides = parse_overrides(args.set)
     if args.leader is not None:
         overrides["swarm.leader"] = args.leader
@@ -114,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=run_rollout)
 
     from mjx_isli.bench import add_bench_parser
+    from mjx_isli.deploy import add_export_parser
     from mjx_isli.evaluate import add_eval_parser
     from mjx_isli.ppo.cli import add_train_parser
     from mjx_isli.render import add_render_parser
@@ -122,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_eval_parser(sub)
     add_bench_parser(sub)
     add_render_parser(sub)
+    add_export_parser(sub)
     return parser
 
 

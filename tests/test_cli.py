@@ -26,3 +26,22 @@ def test_bad_input_is_one_line_and_exit_2(capsys, argv, field):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0]
+
+
+def test_swarm_size_and_backend_default_to_the_checkpoints():
+    import argparse
+    import os
+
+    from mjx_isli.cli import scenario_from_args
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    model = os.path.join(root, "models", "pointmass-n10")
+    args = argparse.Namespace(checkpoint=model, n=None, backend=None, leader=None, set=None)
+    assert scenario_from_args(args).swarm.n_agents == 10 and (args.n, args.backend) == (10, "pointmass")
+    given = argparse.Namespace(checkpoint=model, n=6, backend="mjx", leader=None, set=None)
+    assert scenario_from_args(given).swarm.n_agents == 6 and given.backend == "mjx"  # flags win
+    bare = argparse.Namespace(n=None, backend=None, leader=None, set=None)  # isli rollout: no checkpoint
+    assert scenario_from_args(bare).swarm.n_agents == 6 and bare.backend == "pointmass"
+    with pytest.raises(ValueError, match="--checkpoint"):
+        scenario_from_args(argparse.Namespace(checkpoint=model + "-missing", n=None, backend=None,
+                                              leader=None, set=None))

@@ -1,0 +1,391 @@
+"""Deployment without JAX: a trained prober as one ``.npz`` and a numpy-only one-step policy.
+
+The paper's robots (Raspberry Pi 4 boards under ROS 2) run the policy at up to 80 Hz, 12.5 ms a step,
+and should not need JAX, Flax or an accelerator to do it. ``export_policy`` (which needs JAX) turns a
+checkpoint into one self-contained file; ``NumpyPolicy`` (numpy only: this module imports nothing else at
+module level) runs it, one env at a time:
+
+    isli export --checkpoint models/pointmass-n6 --out policy.npz     # where JAX is installed
+    policy = NumpyPolicy.load("policy.npz")                         # on the robot
+    carry = policy.reset()
+    carry, action = policy.step(carry, obs, first=True)   # obs (N + 1, 2), observations.observe's layout
+    velocity = policy.velocity_command(velocity, action)  # or policy.accel(action), m/s^2
+
+``step`` is unbatched (one robot runs one policy): obs (N + 1, 2), a bool ``first``, the carry a tuple of
+``n_layers`` complex64 (P/2,) states (S5) or () (feed-forward). It computes what ``ActorCritic.step``
+followed by ``Categorical.mode`` / ``DiagGaussian.mode`` and ``to_env_action`` compute for one env (the
+greedy ``NetworkProber``), in float32: bucketing and look-up-table embedding (embedding.py), the Dense
+projection, the S5 blocks x + GLU(GELU(SSM(LayerNorm(x)))) with the state zeroed before a ``first`` step
+(s5.py), or their feed-forward twins (actor_critic.py), then the actor MLP. The critic is not exported:
+acting does not read it.
+
+File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float32 arrays and no pickles
+(``np.load(allow_pickle=False)`` reads it), written atomically (a temporary file in the target folder,
+then ``os.replace``, as ``ppo/checkpoint.py`` writes checkpoints):
+  meta                          0-d str array, JSON: kind, format, n_agents, obs_low/obs_high (N + 1, 2),
+                                action_mode, action_bins, accel_bins (bin index -> m/s^2, from
+                                ``actions.bin_values``), max_accel, prober_max_speed, ctrl_dt, network
+                                (the ``NetworkConfig`` fields) and source (checkpoint, update, env_steps,
+                                backend, seed, package versions of the training run)
+  embed.table                   (E, n_e) the look-up table
+  encoder.proj.kernel, .bias    (M n_e, H), (H,); M = N + 1 ("grid") or 2 (N + 1) ("coordinate")
+  encoder.layers_<l>.norm.scale, .norm.bias   (H,) LayerNorm
+  S5 (network.memory):
+  encoder.layers_<l>.lambda_bar (P/2, 2) (re, im) of Lambda_bar = exp(Lambda Delta), Re(Lambda) clipped
+                                as in ``S5SSM.system``, discretised by JAX at export time
+  encoder.layers_<l>.b_bar      (H, P) B_bar^T, columns (re, im) interleaved:
+                                (u @ b_bar).view(complex64) = B_bar u
+  encoder.layers_<l>.c          (P, H) rows (2 Re, -2 Im) of C_tilde^T interleaved:
+                                x.view(float32) @ c = 2 Re(C_tilde x)
+  encoder.layers_<l>.d          (H,) D
+  feed-forward (not network.memory):
+  encoder.layers_<l>.dense.kernel, .dense.bias   (H, H), (H,) the Dense layer in the SSM's place
+  encoder.layers_<l>.gate.kernel, .gate.bias     (H, H), (H,) the GLU gate
+  actor.dense_<j>.kernel, .bias the actor MLP, tanh between layers; the last gives 2 K logits (discrete)
+                                or 2 pre-tanh means (continuous)
+The interleaved layouts let one real matmul replace the two of ``s5._input_drive`` and ``s5._readout``
+(the factor 2 is a power of two, so folding it into C is exact); the sums then run in another order than
+JAX's, which moves the outputs by float32 rounding only (tests/test_deploy.py bounds it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+EXPORT_KIND = "isli-numpy-policy"
+EXPORT_FORMAT = 1  # bump when the file layout changes
+LAYER_NORM_EPS = 1e-6  # flax nn.LayerNorm's default epsilon, which S5Block and FeedForwardBlock use
+GELU_SQRT_2_OVER_PI = np.float32(math.sqrt(2.0 / math.pi))  # flax nn.gelu = jax.nn.gelu(approximate=True)
+META_FIELDS = ("kind", "format", "n_agents", "obs_low", "obs_high", "action_mode", "action_bins",
+               "accel_bins", "max_accel", "prober_max_speed", "ctrl_dt", "network", "source")
+NETWORK_FIELDS = ("memory", "embedding", "n_buckets", "embed_dim", "d_model", "ssm_size", "n_layers",
+                  "actor_hidden")
+
+
+def array_shapes(meta: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+    """Name -> shape of every float32 array that an export with metadata ``meta`` holds (besides meta)."""
+    net = meta["network"]
+    rows = int(meta["n_agents"]) + 1
+    n_e, h, p = net["embed_dim"], net["d_model"], net["ssm_size"]
+    m = rows if net["embedding"] == "grid" else 2 * rows
+    shapes = {"embed.table": (net["n_buckets"], n_e), "encoder.proj.kernel": (m * n_e, h),
+              "encoder.proj.bias": (h,)}
+    for layer in range(net["n_layers"]):
+        pre = f"encoder.layers_{layer}."
+        shapes.update({pre + "norm.scale": (h,), pre + "norm.bias": (h,), pre + "gate.kernel": (h, h),
+                       pre + "gate.bias": (h,)})
+        if net["memory"]:
+            shapes.update({pre + "lambda_bar": (p // 2, 2), pre + "b_bar": (h, p), pre + "c": (p, h),
+                           pre + "d": (h,)})
+        else:
+            shapes.update({pre + "dense.kernel": (h, h), pre + "dense.bias": (h,)})
+    n_out = 2 * int(meta["action_bins"]) if meta["action_mode"] == "discrete" else 2
+    widths = [h, *net["actor_hidden"], n_out]
+    for j, (w_in, w_out) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
+        shapes[f"actor.dense_{j}.kernel"] = (w_in, w_out)
+        shapes[f"actor.dense_{j}.bias"] = (w_out,)
+    return shapes
+
+
+# -- export (JAX) ------------------------------------------------------------------------------------
+
+def _ssm_systems(module: Any) -> tuple[Any, ...]:
+    """Inside ``ActorCritic.apply``: each S5 layer's (lam_bar, b_bar, c_tilde, d), from ``S5SSM.system``."""
+    return tuple(layer.ssm.system() for layer in module.encoder.layers)
+
+
+def export_arrays(network: Any, params: Any, scenario: Any,
+                  source: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """What an export file holds, for an ``ActorCritic`` ``network`` with ``params`` acting in
+    ``scenario`` (a ``ScenarioConfig``: the action-bin accelerations, speed clip and control step come
+    from it); ``source`` is stored as the metadata's ``source``. Needs JAX."""
+    import jax
+
+    from mjx_isli.actions import bin_values
+
+    cfg = network.cfg
+    n_agents = len(network.obs_low) - 1
+    if scenario.swarm.n_agents != n_agents:
+        raise ValueError(f"scenario swarm.n_agents={scenario.swarm.n_agents} does not match the network's "
+                         f"{n_agents} observed agents")
+    net = dataclasses.asdict(cfg)
+    meta = {"kind": EXPORT_KIND, "format": EXPORT_FORMAT, "n_agents": n_agents,
+            "obs_low": np.asarray(network.obs_low, np.float32).tolist(),
+            "obs_high": np.asarray(network.obs_high, np.float32).tolist(),
+            "action_mode": network.action_mode, "action_bins": int(network.action_bins),
+            "accel_bins": np.asarray(bin_values(scenario.prober)).tolist(),
+            "max_accel": float(scenario.prober.max_accel),
+            "prober_max_speed": float(scenario.prober.max_speed),
+            "ctrl_dt": float(scenario.episode.ctrl_dt), "network": net, "source": dict(source)}
+    p = jax.device_get(params)["params"]
+    enc = p["encoder"]
+    out = {"embed.table": p["embed"]["table"]["embedding"], "encoder.proj.kernel": enc["proj"]["kernel"],
+           "encoder.proj.bias": enc["proj"]["bias"]}
+    if cfg.memory:
+        # discretised by the same jitted code that the JAX policy runs (S5SSM.system)
+        systems = jax.device_get(jax.jit(lambda v: network.apply(v, method=_ssm_systems))(params))
+    h, half = cfg.d_model, cfg.ssm_size // 2
+    for i in range(cfg.n_layers):
+        layer, pre = enc[f"layers_{i}"], f"encoder.layers_{i}."
+        if cfg.memory:
+            lam_bar, b_bar, c_tilde, d = systems[i]
+            b_t, c_t = b_bar.T, c_tilde.T  # (H, P/2), (P/2, H) complex64
+            out.update({pre + "norm.scale": layer["norm"]["scale"], pre + "norm.bias": layer["norm"]["bias"],
+                        pre + "lambda_bar": np.stack([lam_bar.real, lam_bar.imag], -1),
+                        pre + "b_bar": np.stack([b_t.real, b_t.imag], -1).reshape(h, 2 * half),
+                        pre + "c": np.stack([2 * c_t.real, -2 * c_t.imag], 1).reshape(2 * half, h),
+                        pre + "d": d, pre + "gate.kernel": layer["gate"]["kernel"],
+                        pre + "gate.bias": layer["gate"]["bias"]})
+        else:  # FeedForwardBlock's compact names: LayerNorm_0, Dense_0 (the SSM's place), Dense_1 (gate)
+            names = {"norm": "LayerNorm_0", "dense": "Dense_0", "gate": "Dense_1"}
+            out.update({f"{pre}{ours}.{leaf}": layer[theirs][leaf] for ours, theirs in names.items()
+                        for leaf in (("scale", "bias") if ours == "norm" else ("kernel", "bias"))})
+    for j in range(len(cfg.actor_hidden) + 1):
+        out[f"actor.dense_{j}.kernel"] = p["actor"][f"Dense_{j}"]["kernel"]
+        out[f"actor.dense_{j}.bias"] = p["actor"][f"Dense_{j}"]["bias"]
+    out = {k: np.asarray(v, np.float32) for k, v in out.items()}
+    out["meta"] = np.array(json.dumps(meta, sort_keys=True))
+    NumpyPolicy(out)  # the loader's checks (fields, array names and shapes) hold for what is written
+    return out
+
+
+def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
+    """Write the greedy policy of the checkpoint at ``checkpoint_dir`` (a checkpoint folder, or a run
+    folder: its newest) to ``out_path``, atomically; returns the file's metadata. Needs JAX.
+
+    The network is loaded by ``load_prober`` for a point-mass env of the checkpoint's own scenario
+    (``meta.json``'s ``scenario``), so that its observation bounds and action space are checked against the
+    checkpoint's. ``transfer=True`` lets the point-mass env stand in for an MJX checkpoint: both backends
+    share the observation and action spaces (load_prober), and exporting needs no physics.
+    """
+    from mjx_isli.config import from_dict
+    from mjx_isli.env import make_env
+    from mjx_isli.ppo import checkpoint
+    from mjx_isli.ppo.prober import load_prober
+
+    if not os.path.exists(checkpoint_dir):
+        raise ValueError(f"--checkpoint {checkpoint_dir!r} does not exist")
+    path = checkpoint.resolve_checkpoint(checkpoint_dir)
+    ck = checkpoint.load_meta(path)
+    scenario = from_dict(ck["scenario"])
+    prober = load_prober(path, make_env(scenario, backend="pointmass"), transfer=True)
+    source = {"checkpoint": os.path.abspath(path), "update": ck["update"], "env_steps": ck["env_steps"],
+              "backend": ck["backend"], "seed": ck.get("seed"), "versions": ck.get("versions")}
+    arrays = export_arrays(prober.network, prober.params, scenario, source)
+    folder = os.path.dirname(os.path.abspath(out_path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp_export_", suffix=".npz", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> what open() would have given the file
+        os.replace(tmp, out_path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return json.loads(str(arrays["meta"]))
+
+
+# -- numpy policy ------------------------------------------------------------------------------------
+
+def _layer_norm(x: np.ndarray, scale: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """flax ``nn.LayerNorm`` (use_fast_variance: var = E[x^2] - E[x]^2, clipped at 0) over the last axis."""
+    mean = x.mean()
+    var = max(np.float32((x * x).mean() - mean * mean), np.float32(0.0))
+    return (x - mean) * (np.float32(1.0) / np.sqrt(var + np.float32(LAYER_NORM_EPS)) * scale) + bias
+
+
+def _gelu(x: np.ndarray) -> np.ndarray:
+    """flax ``nn.gelu``: the tanh approximation (jax.nn.gelu's default ``approximate=True``)."""
+    return x * (np.float32(0.5) * (np.float32(1.0) + np.tanh(GELU_SQRT_2_OVER_PI
+                                                             * (x + np.float32(0.044715) * x ** 3))))
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    """The logistic function as 0.5 (1 + tanh(x / 2)): equal to 1 / (1 + e^-x), without its overflow."""
+    return np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.5) * x))
+
+
+class NumpyPolicy:
+    """The exported greedy prober, numpy only, for one env (see the module docstring)."""
+
+    def __init__(self, arrays: Mapping[str, np.ndarray], name: str = "export"):
+        """``arrays``: what an export file holds (``export_arrays``). ValueError naming the first missing
+        or malformed field or array."""
+        if "meta" not in arrays:
+            raise ValueError(f"{name} is not an isli policy export: it has no 'meta' entry")
+        try:
+            meta = json.loads(str(np.asarray(arrays["meta"])))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{name}: entry 'meta' is not JSON ({e})") from None
+        if not isinstance(meta, dict) or meta.get("kind") != EXPORT_KIND:
+            kind = meta.get("kind") if isinstance(meta, dict) else None
+            raise ValueError(f"{name} is not an isli policy export: meta field kind={kind!r}, "
+                             f"expected {EXPORT_KIND!r}")
+        if meta.get("format") != EXPORT_FORMAT:
+            raise ValueError(f"{name} has meta field format={meta.get('format')!r}, this code reads "
+                             f"{EXPORT_FORMAT}")
+        for field in META_FIELDS:
+            if field not in meta:
+                raise ValueError(f"{name}: meta field {field!r} is missing")
+        for field in NETWORK_FIELDS:
+            if field not in meta["network"]:
+                raise ValueError(f"{name}: meta field 'network.{field}' is missing")
+        for key, shape in array_shapes(meta).items():
+            if key not in arrays:
+                raise ValueError(f"{name}: array {key!r} is missing")
+            a = np.asarray(arrays[key])
+            if a.shape != shape or a.dtype != np.float32:
+                raise ValueError(f"{name}: array {key!r} is {a.dtype}{list(a.shape)}, expected "
+                                 f"float32{list(shape)}")
+        self.meta, self.name = meta, name
+        net = meta["network"]
+        self.memory, self.n_layers = bool(net["memory"]), int(net["n_layers"])
+        self.embedding = net["embedding"]
+        self.n_agents, self.action_mode = int(meta["n_agents"]), meta["action_mode"]
+        self.n_buckets, self.half = int(net["n_buckets"]), int(net["ssm_size"]) // 2
+        self.obs_shape = (self.n_agents + 1, 2)
+        self.side = math.isqrt(self.n_buckets)
+        self.obs_low = np.asarray(meta["obs_low"], np.float32)
+        self.obs_span = np.asarray(meta["obs_high"], np.float32) - self.obs_low  # as in bucketize
+        self.accel_bins = np.asarray(meta["accel_bins"], np.float32)
+        a = {k: np.ascontiguousarray(arrays[k]) for k in array_shapes(meta)}
+        self.table, self.proj = a["embed.table"], (a["encoder.proj.kernel"], a["encoder.proj.bias"])
+        self.layers = []
+        for i in range(self.n_layers):
+            pre = f"encoder.layers_{i}."
+            norm = (a[pre + "norm.scale"], a[pre + "norm.bias"])
+            gate = (a[pre + "gate.kernel"], a[pre + "gate.bias"])
+            if self.memory:
+                lam_bar = np.ascontiguousarray(a[pre + "lambda_bar"]).view(np.complex64)[:, 0]
+                core = (lam_bar, a[pre + "b_bar"], a[pre + "c"], a[pre + "d"])
+            else:
+                core = (a[pre + "dense.kernel"], a[pre + "dense.bias"])
+            self.layers.append((norm, core, gate))
+        self.actor = [(a[f"actor.dense_{j}.kernel"], a[f"actor.dense_{j}.bias"])
+                      for j in range(len(net["actor_hidden"]) + 1)]
+
+    @classmethod
+    def load(cls, path: str) -> NumpyPolicy:
+        """The policy in the export file at ``path``; ValueError if it is not one (naming the field)."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError) as e:  # not an npz archive (np.load's errors for other content)
+            raise ValueError(f"{path!r} is not an isli policy export (no npz archive: {e})") from None
+        return cls(arrays, name=repr(path))
+
+    def reset(self) -> tuple[np.ndarray, ...]:
+        """The carry at the start of an episode: ``n_layers`` zero complex64 (P/2,) states, () if
+        feed-forward (``initial_carry`` for one env)."""
+        return tuple(np.zeros(self.half, np.complex64) for _ in range(self.n_layers)) if self.memory else ()
+
+    def _check(self, carry: tuple, obs: np.ndarray, first: Any) -> None:
+        if not isinstance(first, bool | np.bool_):
+            raise ValueError(f"first must be a bool, got {type(first).__name__}")
+        if obs.shape != self.obs_shape:
+            raise ValueError(f"obs has shape {obs.shape}, expected {self.obs_shape} (N + 1 rows of x, y: "
+                             "the swarm relative to the prober, then the prober's position)")
+        if not np.isfinite(obs).all():
+            raise ValueError("obs has non-finite entries")
+        want = self.n_layers if self.memory else 0
+        if not isinstance(carry, tuple) or len(carry) != want:
+            raise ValueError(f"carry must be a tuple of {want} states (from reset() or step())")
+        for i, x in enumerate(carry):
+            if not isinstance(x, np.ndarray) or x.shape != (self.half,) or x.dtype != np.complex64:
+                raise ValueError(f"carry[{i}] must be a complex64 array of shape ({self.half},), got "
+                                 f"{getattr(x, 'dtype', type(x).__name__)}{list(np.shape(x))}")
+
+    def _embed(self, obs: np.ndarray) -> np.ndarray:
+        """``ObservationEmbedding`` for one observation: (N + 1, 2) -> (M n_e,)."""
+        unit = (obs - self.obs_low) / self.obs_span
+        if self.embedding == "grid":
+            cell = np.clip(np.floor(unit * np.float32(self.side)), 0, self.side - 1).astype(np.intp)
+            idx = cell[:, 0] * self.side + cell[:, 1]
+        else:
+            idx = np.clip(np.floor(unit * np.float32(self.n_buckets)), 0, self.n_buckets - 1).astype(np.intp)
+            idx = idx.reshape(-1)
+        return self.table[idx].reshape(-1)
+
+    def step(self, carry: tuple, obs: Any, first: bool) -> tuple[tuple, np.ndarray]:
+        """One greedy step: obs (N + 1, 2) (cast to float32), ``first`` true on an episode's first
+        observation (the carry is zeroed before the step) -> (carry, action): (2,) int32 bin indices in
+        discrete mode, (2,) float32 in [-1, 1] in continuous mode, what ``env.step`` takes."""
+        obs = np.asarray(obs, np.float32)
+        self._check(carry, obs, first)
+        kernel, bias = self.proj
+        u = self._embed(obs) @ kernel + bias
+        out = []
+        for i, ((scale, shift), core, (w_gate, b_gate)) in enumerate(self.layers):
+            z = _layer_norm(u, scale, shift)
+            if self.memory:
+                lam_bar, b_bar, c, d = core
+                drive = (z @ b_bar).view(np.complex64)  # B_bar z
+                x = drive if first else carry[i] * lam_bar + drive
+                out.append(x)
+                y = x.view(np.float32) @ c + d * z  # 2 Re(C_tilde x) + D z
+            else:
+                y = z @ core[0] + core[1]
+            y = _gelu(y)
+            u = u + y * _sigmoid(y @ w_gate + b_gate)
+        for kernel, bias in self.actor[:-1]:
+            u = np.tanh(u @ kernel + bias)
+        kernel, bias = self.actor[-1]
+        a = u @ kernel + bias
+        if self.action_mode == "discrete":
+            action = np.argmax(a.reshape(2, -1), axis=-1).astype(np.int32)
+        else:
+            action = np.clip(np.tanh(a), np.float32(-1.0), np.float32(1.0))
+        return tuple(out), action
+
+    def accel(self, action: np.ndarray) -> np.ndarray:
+        """Env action (2,) -> the prober's world-frame acceleration (2,) float32, m/s^2, as
+        ``actions.to_accel``."""
+        if self.action_mode == "discrete":
+            return self.accel_bins[np.clip(np.asarray(action, np.int64), 0, len(self.accel_bins) - 1)]
+        return np.clip(np.asarray(action, np.float32), -1.0, 1.0) * np.float32(self.meta["max_accel"])
+
+    def velocity_command(self, velocity: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The prober's velocity (2,) m/s after one control step from ``velocity`` under ``action``: the
+        env's speed governor (the speed clipped to ``prober_max_speed``) and the point mass's v + u dt,
+        for robots that take velocity commands."""
+        v = np.asarray(velocity, np.float32) + self.accel(action) * np.float32(self.meta["ctrl_dt"])
+        speed = np.linalg.norm(v)
+        return v * np.float32(min(1.0, self.meta["prober_max_speed"] / max(float(speed), 1e-12)))
+
+
+# -- CLI ---------------------------------------------------------------------------------------------
+
+def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``export`` on an ``argparse`` subparsers object; the parsed args carry ``func``."""
+    p = subparsers.add_parser("export", help="write a checkpoint's greedy policy as one numpy-only .npz",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", required=True,
+                   help="run directory or checkpoint folder of a trained prober")
+    p.add_argument("--out", required=True, help="output .npz path (written atomically)")
+    p.set_defaults(func=export_command)
+    return p
+
+
+def export_command(args: argparse.Namespace) -> int:
+    meta = export_policy(args.checkpoint, args.out)
+    net = meta["network"]
+    kind = "S5" if net["memory"] else "feed-forward"
+    print(f"wrote {args.out}: {kind} policy, N={meta['n_agents']}, {meta['action_mode']} actions, "
+          f"{os.path.getsize(args.out) / 2**20:.1f} MiB, from update {meta['source']['update']} "
+          f"({meta['source']['env_steps']} env steps, {meta['source']['backend']})")
+    return 0
