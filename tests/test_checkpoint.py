@@ -172,3 +172,16 @@ def test_cli_fresh_and_resumed_configs(tmp_path):
         cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, backend="mjx"))
     with pytest.raises(ValueError, match="--preset='paper'"):
         cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, preset="paper"))
+
+
+def test_cli_scenario_and_ppo_overrides(tmp_path):
+    scenario, ppo, _, _ = cli.resolve_configs(_args(out=tmp_path, preset="smoke", ppo="update_epochs=2",
+                                                    set="mjx.floor_friction=0.5"))
+    assert ppo.update_epochs == 2 and ppo.num_envs == preset("smoke").num_envs
+    assert scenario.mjx.floor_friction == 0.5 and scenario.swarm.n_agents == 6
+    with pytest.raises(ValueError, match="update_epochs"):
+        cli.resolve_configs(_args(out=tmp_path, preset="smoke", ppo="update_epochs=0"))
+    with pytest.raises(ValueError, match="floor_friction"):
+        cli.resolve_configs(_args(out=tmp_path, set="mjx.floor_friction=-1"))
+    with pytest.raises(ValueError, match="fresh run"):
+        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, ppo="update_epochs=2"))

@@ -10,7 +10,8 @@
 #        INIT=models/pointmass-n6 train/gpu_sweep.sh "$OUT" 4 6:0:mjx   (MJX, fine-tuned from INIT)
 #
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
-# (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run.
+# (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
+# TRAIN_ARGS adds flags to every `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2").
 # Run from the repo root with .whl carried (../shared/tools/device-wheels.sh); NO_WHEELS=1 PRESET=smoke
 # tries it on a CPU.
 set -uo pipefail
@@ -34,7 +35,7 @@ for spec in "$@"; do
   rm -rf "$keep" "$run" && mkdir -p "$keep"
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
   python3 -m mjx_isli.cli train --preset "${PRESET:-fast}" --backend "$backend" --n "$n" --seed "$seed" \
-    "${ff[@]}" "${init[@]}" \
+    "${ff[@]}" "${init[@]}" ${TRAIN_ARGS:-} \
     --steps "${STEPS:-500000000}" --max-minutes "$minutes" --out "$run" --no-progress 2>&1 \
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)

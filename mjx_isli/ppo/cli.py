@@ -1,10 +1,13 @@
 """``isli train``: train the prober with PPO.
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
-               [--resume DIR | --init CKPT] [--ff] [--max-minutes M] [--distributed]
+               [--resume DIR | --init CKPT] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
+               [--max-minutes M] [--distributed]
 
 A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
-overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one.
+overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one;
+``--set`` overrides a scenario field (``--set mjx.floor_friction=0.5``) and ``--ppo`` a PPO field
+(``--ppo update_epochs=2``, ``--ppo network.d_model=128``), both validated with the field's name.
 ``--resume DIR`` continues the newest checkpoint in DIR with the configuration stored in it; flags that
 would change that configuration are refused (ValueError naming the field). ``--out`` may equal DIR.
 ``--init CKPT`` starts a fresh run from the network parameters of a checkpoint (fine-tuning: e.g. the
@@ -46,6 +49,10 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="start from this checkpoint's network parameters (fine-tune; e.g. point mass -> MJX)")
     p.add_argument("--ff", action="store_true", default=None,
                    help="feed-forward encoder instead of S5 (the memory ablation)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario field of a fresh run, e.g. --set mjx.floor_friction=0.5")
+    p.add_argument("--ppo", action="append", metavar="KEY=VALUE",
+                   help="override a PPO field of a fresh run, e.g. --ppo update_epochs=2")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget of this invocation; checkpoints and stops before passing it")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -72,7 +79,13 @@ def _preset_part(ppo: Any) -> dict[str, Any]:
 
 def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     """(ScenarioConfig, PPOConfig, backend, seed) of a fresh or resumed run; ValueError on conflicts."""
+    from mjx_isli.cli import parse_overrides  # here: mjx_isli.cli imports this module
+
+    scenario_overrides = parse_overrides(getattr(args, "set", None))
+    ppo_overrides = parse_overrides(getattr(args, "ppo", None))
     if args.resume is not None:
+        if scenario_overrides or ppo_overrides:
+            raise ValueError("--set and --ppo apply to a fresh run; a resumed run keeps its stored configs")
         meta = checkpoint.load_meta(args.resume)
         ppo = ppo_from_dict(meta["ppo"])
         scenario = from_dict(meta["scenario"])
@@ -85,14 +98,14 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
             raise ValueError(f"--preset={args.preset!r} conflicts with the resumed checkpoint's ppo config")
         return scenario, ppo, meta["backend"], meta["seed"]
     ppo = preset(args.preset or "paper")
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, Any] = dict(ppo_overrides)
     if args.steps is not None:
         overrides["total_steps"] = args.steps
     if args.ff:
         overrides["network.memory"] = False
     ppo = ppo.with_overrides(overrides)
-    return default_config(n_agents=args.n if args.n is not None else 6), ppo, args.backend or "pointmass", \
-        args.seed if args.seed is not None else 0
+    scenario = default_config(n_agents=args.n if args.n is not None else 6, **scenario_overrides)
+    return scenario, ppo, args.backend or "pointmass", args.seed if args.seed is not None else 0
 
 
 def train_command(args: argparse.Namespace) -> int:
