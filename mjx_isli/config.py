@@ -140,6 +140,11 @@ class MjxConfig:
     bumper_friction: float = 0.5  # robot-robot sliding friction, plastic on plastic; assumption
     contact_pairs_per_robot: int = 4  # robot-robot pairs kept by MJX's broad phase (max_geom_pairs
     # = this x (N + 1)); a planar contact graph has < 3 (N + 1) edges (docs/MECANUM.md); chosen here
+    solver: str = "newton"  # constraint solver, "newton" or "cg" (MJX has no PGS); MuJoCo's default.
+    # CG at 4 iterations halves the N = 30 constraint solve on CPU but leaves ~12% error in crowded
+    # contact forces (measured, eval/PERFORMANCE.md): an opt-in for throughput sweeps, not the default
+    jacobian: str = "auto"  # mass-matrix layout, "auto" (sparse from nv >= 60, i.e. N >= 20), "dense" or
+    # "sparse"; MuJoCo's default. MJX's constraint Jacobian is dense whatever this says
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,6 +172,8 @@ class ScenarioConfig:
 
 ACTION_MODES = ("discrete", "continuous")
 ACTUATION_MODES = ("force", "velocity")
+SOLVERS = ("newton", "cg")  # the constraint solvers MJX implements (mujoco.mjx types.SolverType)
+JACOBIANS = ("auto", "dense", "sparse")
 
 
 def _check(cond: bool, field: str, allowed: str, value: Any) -> None:
@@ -270,6 +277,8 @@ def _validate_mjx(cfg: ScenarioConfig) -> None:
                     "mjx.contact_pairs_per_robot": m.contact_pairs_per_robot}.items():
         _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, name, "an integer >= 1", v)
     _check(m.actuation in ACTUATION_MODES, "mjx.actuation", f"one of {ACTUATION_MODES}", m.actuation)
+    _check(m.solver in SOLVERS, "mjx.solver", f"one of {SOLVERS}", m.solver)
+    _check(m.jacobian in JACOBIANS, "mjx.jacobian", f"one of {JACOBIANS}", m.jacobian)
 
 
 def _build(cls: type, values: Mapping[str, Any], base: Any, path: str) -> Any:

@@ -70,6 +70,9 @@ def build_spec(cfg: ScenarioConfig) -> mujoco.MjSpec:
     spec.option.timestep = m.sim_dt
     spec.option.iterations = m.solver_iterations
     spec.option.ls_iterations = m.ls_iterations
+    spec.option.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[m.solver]
+    spec.option.jacobian = {"auto": mujoco.mjtJacobian.mjJAC_AUTO, "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+                            "sparse": mujoco.mjtJacobian.mjJAC_SPARSE}[m.jacobian]
 
     half_w, half_h = cfg.arena.width / 2, cfg.arena.height / 2
     spec.geom("floor").size = [half_w, half_h, 0.05]

@@ -108,3 +108,21 @@ def test_contacts_in_mujoco_c():
     wall = _id(model, mujoco.mjtObj.mjOBJ_GEOM, "wall_px")
     assert tuple(sorted((guard, wall))) in geoms
     assert {g for pair in geoms for g in pair} == {*idx.bumper[[0, 1]], guard, wall}
+
+
+def test_solver_options_reach_the_model():
+    from mujoco import mjx
+
+    default = scene.build_model(default_config(6))
+    assert default.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    assert default.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO
+    cfg = default_config(6, **{"mjx.solver": "cg", "mjx.jacobian": "sparse"})
+    model = scene.build_model(cfg)
+    assert model.opt.solver == mujoco.mjtSolver.mjSOL_CG
+    assert model.opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE
+    put = mjx.put_model(model)
+    assert int(put.opt.solver) == int(mujoco.mjtSolver.mjSOL_CG)
+    assert int(put.opt.jacobian) == int(mujoco.mjtJacobian.mjJAC_SPARSE)
+    for field, bad in (("mjx.solver", "pgs"), ("mjx.jacobian", "banded")):
+        with pytest.raises(ValueError, match=field):
+            default_config(6, **{field: bad})
