@@ -55,7 +55,9 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         leader = "random per episode" if s["leader"] is None else f"fixed, agent {s['leader']}"
         tti = s["time_to_identification_s"]
         lines += [
-            f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}",
+            f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}"
+            + (f", on the {s['backend']} backend (trained on {meta['backend']}: a transfer)"
+               if s.get("transfer") else ""),
             "",
             f"- accuracy {s['accuracy']:.4f} [95% CI {lo:.4f}, {hi:.4f}] (greedy actions)",
             f"- return {s['return_mean']:.1f} +- {s['return_std']:.1f}",
@@ -64,7 +66,8 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
             f"- mean prober-leader distance over the last 50%: {s['leader_mean_distance_last_half']:.3f} m",
             f"- device: {s['device']['device_kind']}; wall time {s['wall_time_s']:.1f} s",
             f"- command: `isli eval --checkpoint {model_dir} --episodes {s['episodes']}"
-            + ("" if s["leader"] is None else f" --leader {s['leader']}") + f" --seed {s['seed']}`",
+            + ("" if s["leader"] is None else f" --leader {s['leader']}") + f" --seed {s['seed']}"
+            + (f" --backend {s['backend']} --transfer" if s.get("transfer") else "") + "`",
             "",
         ]
     return "\n".join(lines)
