@@ -41,6 +41,8 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| trained | {meta['env_steps']:,} env steps ({meta['update']} updates), seed {meta['seed']} |",
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
+        *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
+           f"{meta['init_from']['env_steps']:,} env steps) |"] if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
         f"| reproduce | `{command}` |",
         "",

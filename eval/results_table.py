@@ -85,7 +85,7 @@ def targets(oracle: dict) -> list[str]:
     found = (_load("eval", "results", m, f) for m in models
              for f in ("summary_random.json", "summary_mjx_transfer.json"))
     mjx = [x for x in found if x and x["backend"] == "mjx"]
-    best = max(mjx, key=lambda x: x["accuracy"], default=None)
+    best = max(mjx, key=lambda x: (x["episodes"], x["accuracy"]), default=None)  # the largest evaluation
     add("MJX N = 6: accuracy >= 0.95", f"{best['accuracy']:.4f} (point-mass prober, no MJX training)"
         if best and best.get("transfer") else (f"{best['accuracy']:.4f}" if best else ""),
         best["accuracy"] >= 0.95 if best else None)
