@@ -497,6 +497,15 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+def _portable_argv(argv: Sequence[str]) -> list[str]:
+    """argv with the script's path made relative to the repository (no machine's paths in the JSON)."""
+    root = Path(__file__).resolve().parents[1]
+    script = Path(argv[0]).resolve() if argv else None
+    if script is not None and script.is_relative_to(root):
+        return [script.relative_to(root).as_posix(), *argv[1:]]
+    return [Path(argv[0]).name, *argv[1:]] if argv else []
+
+
 def git_commit() -> dict[str, Any]:
     """The checkout's commit and whether tracked files differ from it (None where git or .git is not
     there, as on a copied tree), and a SHA-256 over the package's sources, which identifies the code
@@ -830,7 +839,7 @@ def run_bench(out: str, profile: Profile, sections: Sequence[str] = SECTIONS, pr
     header = {
         "schema": "isli-bench/1",
         "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "argv": list(sys.argv), "arguments": arguments,
+        "argv": _portable_argv(sys.argv), "arguments": arguments,
         "profile_name": profile_name, "profile": dataclasses.asdict(profile), "sections_requested": sections,
         "device": {**device_info(), "devices": [str(d) for d in jax.devices()],
                    "local_device_count": jax.local_device_count(), "process_count": jax.process_count()},
