@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from typing import Any
 
@@ -61,11 +60,9 @@ def scenario_from_args(args: argparse.Namespace):
     meta: dict = {}
     checkpoint = getattr(args, "checkpoint", None)
     if checkpoint is not None and (args.n is None or args.backend is None):
-        from mjx_isli.ppo.checkpoint import load_meta
+        from mjx_isli.ppo.checkpoint import load_meta, require_checkpoint
 
-        if not os.path.exists(checkpoint):
-            raise ValueError(f"--checkpoint {checkpoint!r} does not exist")
-        meta = load_meta(checkpoint)
+        meta = load_meta(require_checkpoint(checkpoint))
     if args.n is None:
         args.n = int(meta.get("n_agents", 6))
     if args.backend is None:

@@ -172,9 +172,7 @@ def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
     from mjx_isli.ppo import checkpoint
     from mjx_isli.ppo.prober import load_prober
 
-    if not os.path.exists(checkpoint_dir):
-        raise ValueError(f"--checkpoint {checkpoint_dir!r} does not exist")
-    path = checkpoint.resolve_checkpoint(checkpoint_dir)
+    path = checkpoint.resolve_checkpoint(checkpoint.require_checkpoint(checkpoint_dir))
     ck = checkpoint.load_meta(path)
     scenario = from_dict(ck["scenario"])
     prober = load_prober(path, make_env(scenario, backend="pointmass"), transfer=True)

@@ -36,11 +36,10 @@ def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample
         raise ValueError("give exactly one of --policy NAME or --checkpoint PATH")
     if policy is not None:
         return make_baseline(policy, env.cfg)
+    from mjx_isli.ppo.checkpoint import require_checkpoint
     from mjx_isli.ppo.prober import load_prober
 
-    if not os.path.exists(checkpoint):
-        raise ValueError(f"--checkpoint {checkpoint!r} does not exist")
-    return load_prober(checkpoint, env, greedy=not sample, transfer=transfer)
+    return load_prober(require_checkpoint(checkpoint), env, greedy=not sample, transfer=transfer)
 
 
 def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64, record_belief: bool = False,

@@ -107,6 +107,13 @@ def list_checkpoints(directory: str) -> list[str]:
     return [os.path.join(directory, n) for n in names]
 
 
+def require_checkpoint(path: str) -> str:
+    """``path`` if it exists; the one ValueError that ``--checkpoint`` gives for a missing path."""
+    if not os.path.exists(path):
+        raise ValueError(f"--checkpoint {path!r} does not exist")
+    return path
+
+
 def resolve_checkpoint(path: str) -> str:
     """``path`` itself if it is a checkpoint folder, else its newest checkpoint; ValueError if none."""
     if os.path.isfile(os.path.join(path, "meta.json")):
