@@ -88,6 +88,7 @@ def eval_command(args: argparse.Namespace) -> int:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
     summary["checkpoint"] = args.checkpoint
     summary["transfer"] = bool(args.transfer and args.checkpoint)
+    summary["sample"] = bool(args.sample and args.checkpoint)
     if args.out:
         os.makedirs(args.out, exist_ok=True)
         _write_json(os.path.join(args.out, "summary.json"), summary)

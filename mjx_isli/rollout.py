@@ -23,6 +23,7 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_isli import prober as prober_lib
+from mjx_isli import rewards
 from mjx_isli.env import IsliEnv
 from mjx_isli.policies import Prober
 
@@ -33,6 +34,7 @@ class Accumulators:
     last_miss: jax.Array  # (B,) int32, last step at which the leader was not identified (-1: none yet)
     dist_sum: jax.Array  # (B, N) float32, sum over the second half of the episode of ||p_p - p_i||, m
     leader_dist_sum: jax.Array  # (B,) float32, the same for the leader, m
+    term_ret: dict  # name -> (B,) float32, the return of each weighted Table I term (they sum to ret)
 
 
 @struct.dataclass
@@ -49,7 +51,8 @@ def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int) -> Carr
     state = jax.vmap(env.reset)(jax.random.split(k_reset, n_episodes))
     n = env.n_agents
     acc = Accumulators(ret=jnp.zeros(n_episodes), last_miss=jnp.full(n_episodes, -1, jnp.int32),
-                       dist_sum=jnp.zeros((n_episodes, n)), leader_dist_sum=jnp.zeros(n_episodes))
+                       dist_sum=jnp.zeros((n_episodes, n)), leader_dist_sum=jnp.zeros(n_episodes),
+                       term_ret={k: jnp.zeros(n_episodes) for k in rewards.weights(env.cfg.reward)})
     return Carry(state=state, policy=prober.init_carry(n_episodes), first=jnp.ones(n_episodes, bool),
                  acc=acc, key=k_run)
 
@@ -64,10 +67,12 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
     late = (es.step > length - length // 2)[:, None]  # the last 50% of the episode (paper Fig. 4)
     dist = jnp.linalg.norm(es.positions[:, :n] - es.positions[:, n:], axis=-1)
     leader_dist = jnp.take_along_axis(dist, es.leader[:, None], axis=1)[:, 0]
+    w = rewards.weights(env.cfg.reward)
     acc = Accumulators(ret=c.acc.ret + state.reward,
                        last_miss=jnp.where(ok, c.acc.last_miss, es.step),
                        dist_sum=c.acc.dist_sum + jnp.where(late, dist, 0.0),
-                       leader_dist_sum=c.acc.leader_dist_sum + jnp.where(late[:, 0], leader_dist, 0.0))
+                       leader_dist_sum=c.acc.leader_dist_sum + jnp.where(late[:, 0], leader_dist, 0.0),
+                       term_ret={k: c.acc.term_ret[k] + w[k] * state.metrics[f"r_{k}"] for k in w})
     out = prober_lib.leader_belief(es.counts) if record else None
     return Carry(state=state, policy=policy, first=jnp.zeros_like(c.first), acc=acc, key=key), out
 
@@ -75,8 +80,10 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
 def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bool = False):
     """Returns ``run(key, n_episodes, progress=None) -> dict`` of per-episode numpy arrays.
 
-    The result has ``identified`` (B,) bool, ``return`` (B,), ``time_to_identification`` (B,) steps
-    (first step from which the argmax stays on the leader; NaN where the episode ends unidentified),
+    The result has ``identified`` (B,) bool, ``return`` (B,), ``return_<term>`` (B,) for each weighted
+    Table I term (``belief``, ``alignment``, ``distance``, ``smoothness``; they sum to ``return``),
+    ``time_to_identification`` (B,) steps (first step from which the argmax stays on the leader; NaN
+    where the episode ends unidentified),
     ``final_distance`` (B,) m, ``leader_mean_distance`` (B,) and ``agent_mean_distance`` (B, N) m over the
     last half, ``leader`` (B,), ``counts`` (B, N), and ``belief`` (T, B, N) when ``record_belief``.
     """
@@ -116,6 +123,7 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
         out = {
             "identified": ok,
             "return": host(c.acc.ret, np.float64),
+            **{f"return_{k}": host(v, np.float64) for k, v in c.acc.term_ret.items()},
             "time_to_identification": np.where(ok, tti, np.nan),
             "final_distance": host(c.state.metrics["prober_leader_distance"], np.float64),
             "leader_mean_distance": host(c.acc.leader_dist_sum, np.float64) / half,
@@ -131,8 +139,9 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
 
 
 def summarise(result: dict, ctrl_dt: float) -> dict:
-    """Headline figures of a ``make_runner`` result: accuracy with its 95% Wilson interval, returns,
-    time to identification (over identified episodes), final and last-half distances."""
+    """Headline figures of a ``make_runner`` result: accuracy with its 95% Wilson interval, returns (and
+    the mean return of each reward term), time to identification (the mean over identified episodes, and
+    the median over all with misses as never), final and last-half distances."""
     from mjx_isli.stats import wilson_interval
 
     ok = result["identified"]
@@ -140,14 +149,20 @@ def summarise(result: dict, ctrl_dt: float) -> dict:
     k = int(ok.sum())
     lo, hi = wilson_interval(k, n)
     tti = result["time_to_identification"][ok]
+    # the median over all episodes with a miss counted as never identified: unlike the mean over
+    # identified episodes, it does not favour a prober that identifies few (None when most are missed)
+    median_all = np.median(np.where(ok, result["time_to_identification"], np.inf)) if n else np.inf
     return {
         "episodes": n,
         "accuracy": k / n,
         "accuracy_ci95": [lo, hi],
         "return_mean": float(np.mean(result["return"])),
         "return_std": float(np.std(result["return"])),
+        "return_by_term": {name[len("return_"):]: float(np.mean(v)) for name, v in result.items()
+                           if name.startswith("return_")},
         "time_to_identification_steps": float(np.mean(tti)) if tti.size else None,
         "time_to_identification_s": float(np.mean(tti)) * ctrl_dt if tti.size else None,
+        "time_to_identification_median_s": float(median_all) * ctrl_dt if np.isfinite(median_all) else None,
         "final_distance_mean": float(np.mean(result["final_distance"])),
         "leader_mean_distance_last_half": float(np.mean(result["leader_mean_distance"])),
     }

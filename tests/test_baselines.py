@@ -23,6 +23,22 @@ def test_oracle_identifies_the_leader(env):
     result = make_runner(env, make_baseline("oracle", env.cfg))(jax.random.PRNGKey(0), 64)
     s = summarise(result, env.cfg.episode.ctrl_dt)
     assert s["accuracy"] >= 0.95 and s["leader_mean_distance_last_half"] < 0.25
+    # the weighted Table I terms add up to the return, episode by episode
+    terms = sum(result[f"return_{k}"] for k in ("belief", "alignment", "distance", "smoothness"))
+    np.testing.assert_allclose(terms, result["return"], rtol=1e-4, atol=1e-2)
+    assert s["return_by_term"]["belief"] > 0 > s["return_by_term"]["distance"]
+
+
+def test_median_time_to_identification_counts_misses_as_never():
+    """Three misses in five: the mean over identified episodes is 10 steps, but most are never found."""
+    base = {"return": np.zeros(5), "final_distance": np.zeros(5), "leader_mean_distance": np.zeros(5)}
+    tti = np.array([10.0, 10.0, np.nan, np.nan, np.nan])
+    s = summarise({**base, "identified": ~np.isnan(tti), "time_to_identification": tti}, 0.05)
+    assert s["time_to_identification_s"] == pytest.approx(0.5)
+    assert s["time_to_identification_median_s"] is None
+    tti = np.array([10.0, 20.0, 30.0, 40.0, np.nan])
+    s = summarise({**base, "identified": ~np.isnan(tti), "time_to_identification": tti}, 0.05)
+    assert s["time_to_identification_median_s"] == pytest.approx(1.5)
 
 
 @pytest.mark.parametrize("name", sorted(set(BASELINES) - {"oracle"}))

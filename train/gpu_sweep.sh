@@ -1,17 +1,21 @@
 #!/usr/bin/env bash
-# Several point-mass probers in one GPU command: for each SPEC, train the `fast` preset for at most
-# MINUTES (or STEPS env steps, whichever comes first), then evaluate it on 10,000 episodes with a random
-# leader. Each run leaves OUT_DIR/run_<tag>.tar (meta.json, params.msgpack, metrics.jsonl,
-# summary_random.json, train.log); the host unpacks it into models/ and eval/results/.
+# Several probers in one GPU command: for each SPEC, train the `fast` preset for at most MINUTES (or
+# STEPS env steps, whichever comes first), then evaluate it on 10,000 episodes with a random leader,
+# greedy and sampled. Each run leaves OUT_DIR/run_<tag>.tar (meta.json, params.msgpack, metrics.jsonl,
+# summary_random.json, summary_sampled.json, train.log); eval/ingest.py files it into models/ and
+# eval/results/.
 #
-#   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:ff|:mjx]
+#   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:KIND[:INIT]]
+#   KIND: empty (S5, point mass), ff (feed-forward) or mjx (S5 on MJX); INIT: a checkpoint to start from
 #   e.g. train/gpu_sweep.sh "$OUT" 2.0 10:0 20:0 30:0        (tags n10_s0, n20_s0, n30_s0)
 #        train/gpu_sweep.sh "$OUT" 1.5 6:0:ff 6:1            (the feed-forward ablation, a second seed)
-#        INIT=models/pointmass-n6 train/gpu_sweep.sh "$OUT" 4 6:0:mjx   (MJX, fine-tuned from INIT)
+#        train/gpu_sweep.sh "$OUT" 4 6:0:mjx:models/pointmass-n6   (MJX, fine-tuned; tag n6_s0_mjx_init)
+#        INIT=models/pointmass-n6 ... 6:0:mjx                 (the same: INIT is the default for :mjx)
 #
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
-# TRAIN_ARGS adds flags to every `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2").
+# TRAIN_ARGS adds flags to every `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"). An MJX run is
+# evaluated greedy only (10,000 MJX episodes take about 80 s on an H100) unless SAMPLE_MJX=1.
 # Run from the repo root with .whl carried (../shared/tools/device-wheels.sh); NO_WHEELS=1 PRESET=smoke
 # tries it on a CPU.
 set -uo pipefail
@@ -26,11 +30,12 @@ fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 mkdir -p "$out"
 for spec in "$@"; do
-  IFS=: read -r n seed kind <<< "$spec"
-  tag=n${n}_s${seed}${kind:+_$kind}
+  IFS=: read -r n seed kind from <<< "$spec"
+  [[ $kind == mjx && -z $from ]] && from=${INIT:-}
+  tag=n${n}_s${seed}${kind:+_$kind}${from:+_init}
   ff=(); [[ $kind == ff ]] && ff=(--ff)
   backend=pointmass; [[ $kind == mjx ]] && backend=mjx
-  init=(); [[ $kind == mjx && -n ${INIT:-} ]] && init=(--init "$INIT")
+  init=(); [[ -n $from ]] && init=(--init "$from")
   keep=/tmp/keep_$tag run=/tmp/run_$tag
   rm -rf "$keep" "$run" && mkdir -p "$keep"
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
@@ -44,9 +49,14 @@ for spec in "$@"; do
     --no-progress \
     --out "/tmp/eval_$tag" > /dev/null 2>> "$keep/train.log" \
     && cp "/tmp/eval_$tag/summary.json" "$keep/summary_random.json"
+  if [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]]; then
+    python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
+      --sample --no-progress --out "/tmp/evals_$tag" > /dev/null 2>> "$keep/train.log" \
+      && cp "/tmp/evals_$tag/summary.json" "$keep/summary_sampled.json"
+  fi
   tar -cf "$out/run_$tag.tar" -C "$keep" .
   echo "== $tag: $(tail -n 1 "$run/metrics.jsonl" | cut -c1-300)"
-  grep -h '"accuracy"' "$keep/summary_random.json"
+  grep -h '"accuracy"' "$keep"/summary_*.json
 done
 if [[ -n ${TRANSFER:-} ]]; then
   python3 -m mjx_isli.cli eval --checkpoint "$TRANSFER" --transfer --backend mjx --episodes "$episodes" --no-progress \
