@@ -56,20 +56,28 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         lo, hi = s["accuracy_ci95"]
         leader = "random per episode" if s["leader"] is None else f"fixed, agent {s['leader']}"
         tti = s["time_to_identification_s"]
+        median = s.get("time_to_identification_median_s")
+        sample = bool(s.get("sample"))
+        terms = s.get("return_by_term")
         lines += [
             f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}"
             + (f", on the {s['backend']} backend (trained on {meta['backend']}: a transfer)"
                if s.get("transfer") else ""),
             "",
-            f"- accuracy {s['accuracy']:.4f} [95% CI {lo:.4f}, {hi:.4f}] (greedy actions)",
-            f"- return {s['return_mean']:.1f} +- {s['return_std']:.1f}",
+            f"- accuracy {s['accuracy']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
+            + ("(sampled actions)" if sample else "(greedy actions)"),
+            f"- return {s['return_mean']:.1f} +- {s['return_std']:.1f}"
+            + (" (" + ", ".join(f"{k} {v:.0f}" for k, v in terms.items()) + ")" if terms else ""),
             f"- time to identification {tti:.1f} s (identified episodes)" if tti is not None
             else "- time to identification: no episode identified",
+            *([f"- median time to identification, misses as never: {median:.1f} s"] if median is not None
+              else []),
             f"- mean prober-leader distance over the last 50%: {s['leader_mean_distance_last_half']:.3f} m",
             f"- device: {s['device']['device_kind']}; wall time {s['wall_time_s']:.1f} s",
             f"- command: `isli eval --checkpoint {model_dir} --episodes {s['episodes']}"
             + ("" if s["leader"] is None else f" --leader {s['leader']}") + f" --seed {s['seed']}"
-            + (f" --backend {s['backend']} --transfer" if s.get("transfer") else "") + "`",
+            + (f" --backend {s['backend']} --transfer" if s.get("transfer") else "")
+            + (" --sample" if sample else "") + "`",
             "",
         ]
     return "\n".join(lines)

@@ -14,7 +14,8 @@ import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_ROW = ("S5 + PPO, the paper (Bachoumas and Artemiadis 2025)", "point mass", 6, "RTX A5500", "0.957",
-             "about 3000 (its units)", "0.97 (3000 / 3100)", "not reported", "500 M, about 3 h",
+             "about 3000 (its units)", "0.97 (3000 / 3100)", "not reported", "not reported",
+             "500 M, about 3 h",
              "from the paper's text")
 
 
@@ -49,11 +50,14 @@ def _row(s: dict, prober: str, command: str, training: str, oracle: dict) -> tup
     # a ratio to a negative oracle return (MJX: the contact-limited oracle ends below zero) means nothing
     ratio = f"{s['return_mean'] / ref:.2f}" if ref and ref > 0 else ("n/a (oracle < 0)" if ref else "")
     tti = s["time_to_identification_s"]
+    median = s.get("time_to_identification_median_s")
+    median = "never" if "time_to_identification_median_s" in s and median is None else (
+        f"{median:.1f} s" if median is not None else "")
     leader = "" if s.get("leader") is None else f" (leader {s['leader']})"
     device = s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
     return (prober + leader, s["backend"], s["n_agents"], device,
             f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]", f"{s['return_mean']:.0f}", ratio,
-            f"{tti:.1f} s" if tti is not None else "", training, f"`{command}`")
+            f"{tti:.1f} s" if tti is not None else "", median, training, f"`{command}`")
 
 
 def _load(*parts: str) -> dict | None:
@@ -64,37 +68,53 @@ def _load(*parts: str) -> dict | None:
         return json.load(f)
 
 
+def _acc(s: dict | None) -> str:
+    return f"{s['accuracy']:.4f}" if s else "not run"
+
+
 def targets(oracle: dict) -> list[str]:
-    """Issue 5's targets, each with the measured figure it is judged on (computed, not typed in)."""
+    """Issue 5's targets, each with the measured figure it is judged on (computed, not typed in).
+
+    A target is judged on the greedy evaluation (``isli eval``'s default); the sampled one (``--sample``,
+    the stochastic policy that PPO optimises) is shown beside it where it was run."""
     rows = []
 
     def add(what: str, measured: str, met: bool | None) -> None:
         rows.append(f"| {what} | {measured} | {'yes' if met else 'no' if met is not None else 'not run'} |")
 
-    s5 = _load("eval", "results", "pointmass-n6", "summary_random.json")
+    def both(model: str) -> tuple[dict | None, dict | None]:
+        return (_load("eval", "results", model, "summary_random.json"),
+                _load("eval", "results", model, "summary_sampled.json"))
+
+    s5, s5_sampled = both("pointmass-n6")
     s5_l3 = _load("eval", "results", "pointmass-n6", "summary_leader3.json")
-    ff = _load("eval", "results", "pointmass-n6-ff", "summary_random.json")
-    for label, s in (("point mass N = 6, random leader: accuracy >= 0.97", s5),
-                     ("point mass N = 6, leader = agent 3: accuracy >= 0.97", s5_l3)):
-        add(label, f"{s['accuracy']:.4f} ({s['episodes']:,} episodes)" if s else "",
-            s["accuracy"] >= 0.97 if s else None)
+    s5_cpu = _load("eval", "results", "pointmass-n6", "summary_cpu1000.json") or {}
+    ff, ff_sampled = both("pointmass-n6-ff")
+    sampled_note = (lambda x: f"; sampled {_acc(x)}" if x else "")
+    add("point mass N = 6, random leader: accuracy >= 0.97",
+        f"{_acc(s5)} ({s5['episodes']:,} episodes){sampled_note(s5_sampled)}" if s5 else "",
+        s5["accuracy"] >= 0.97 if s5 else None)
+    add("point mass N = 6, leader = agent 3: accuracy >= 0.97",
+        f"{_acc(s5_l3)} ({s5_l3['episodes']:,} episodes)" if s5_l3 else "",
+        s5_l3["accuracy"] >= 0.97 if s5_l3 else None)
     if s5:
-        ratio = s5["return_mean"] / oracle[("pointmass", 6)]
-        add("point mass N = 6: return >= 0.97 x the oracle's", f"{ratio:.2f} x", ratio >= 0.97)
-    models = sorted(os.listdir(os.path.join(ROOT, "eval", "results")))
-    found = (_load("eval", "results", m, f) for m in models
-             for f in ("summary_random.json", "summary_mjx_transfer.json"))
-    mjx = [x for x in found if x and x["backend"] == "mjx"]
-    best = max(mjx, key=lambda x: (x["episodes"], x["accuracy"]), default=None)  # the largest evaluation
-    add("MJX N = 6: accuracy >= 0.95", f"{best['accuracy']:.4f} (point-mass prober, no MJX training)"
-        if best and best.get("transfer") else (f"{best['accuracy']:.4f}" if best else ""),
-        best["accuracy"] >= 0.95 if best else None)
+        ref = oracle[("pointmass", 6)]
+        ratio = s5["return_mean"] / ref
+        add("point mass N = 6: return >= 0.97 x the oracle's",
+            f"{ratio:.2f} x" + (f"; sampled {s5_sampled['return_mean'] / ref:.2f} x" if s5_sampled else ""),
+            ratio >= 0.97)
+    mjx, mjx_sampled = both("mjx-n6")
+    add("MJX N = 6: accuracy >= 0.95",
+        f"{_acc(mjx)} (mjx-n6, fine-tuned on MJX; {mjx['episodes']:,} episodes){sampled_note(mjx_sampled)}"
+        if mjx else "", mjx["accuracy"] >= 0.95 if mjx else None)
     for n in (10, 20, 30):
-        s = _load("eval", "results", f"pointmass-n{n}", "summary_random.json")
-        add(f"point mass N = {n}: accuracy >= 0.90", f"{s['accuracy']:.4f}" if s else "",
+        s, sampled = both(f"pointmass-n{n}")
+        add(f"point mass N = {n}: accuracy >= 0.90", f"{_acc(s)}{sampled_note(sampled)}" if s else "",
             s["accuracy"] >= 0.90 if s else None)
     if s5 and ff:
-        add("S5 beats feed-forward (N = 6): accuracy", f"{s5['accuracy']:.4f} vs {ff['accuracy']:.4f}",
+        add("S5 beats feed-forward (N = 6): accuracy",
+            f"{_acc(s5)} vs {_acc(ff)}"
+            + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else ""),
             s5["accuracy"] > ff["accuracy"])
         add("S5 beats feed-forward (N = 6): time to identification",
             f"{s5['time_to_identification_s']:.1f} s vs {ff['time_to_identification_s']:.1f} s",
@@ -107,10 +127,44 @@ def targets(oracle: dict) -> list[str]:
                 f"{b['time_to_identification_s']:.1f} s",
                 s5["accuracy"] > b["accuracy"]
                 and s5["time_to_identification_s"] < b["time_to_identification_s"])
+            # the same 1,000 episodes (seed 0) for both
+            m5, mb = s5_cpu.get("time_to_identification_median_s"), b.get("time_to_identification_median_s")
+            if "time_to_identification_median_s" in s5_cpu and "time_to_identification_median_s" in b:
+                add(f"(not the issue's measure) S5 vs {h} (N = 6): median time to identification, "
+                    "misses as never", f"{m5:.1f} s vs " + (f"{mb:.1f} s" if mb is not None else "never"),
+                    m5 is not None and (mb is None or m5 < mb))
     return ["## Targets (issue 5)", "",
-            "Time to identification is the mean over identified episodes only, so a prober that identifies "
-            "few episodes can still show a short one.", "",
+            "Judged on greedy actions (`isli eval`'s default); the sampled figures (`--sample`) are shown "
+            "beside them. Time to identification is the mean over identified episodes only, so a prober "
+            "that identifies few episodes can still show a short one; the median over all episodes, a miss "
+            "counting as never, does not have that bias and is shown for the heuristics as well.", "",
             "| target | measured | met |", "| --- | --- | --- |", *rows, ""]
+
+
+def return_terms() -> list[str]:
+    """Where each N = 6 prober's return comes from: the mean return of each weighted Table I term."""
+    picks = [("oracle", ("eval", "baselines", "pointmass_oracle_n6.json")),
+             *((f"{m}, {mode}", ("eval", "results", m, f)) for m in ("pointmass-n6", "pointmass-n6-ff")
+               for mode, f in (("greedy", "summary_cpu1000.json"), ("sampled", "summary_sampled.json"))),
+             ("oracle", ("eval", "baselines", "mjx_oracle_n6.json")),
+             *((f"mjx-n6, {mode}", ("eval", "results", "mjx-n6", f))
+               for mode, f in (("greedy", "summary_random.json"), ("sampled", "summary_sampled.json")))]
+    rows = []
+    for label, parts in picks:
+        s = _load(*parts)
+        if not s or "return_by_term" not in s:
+            continue
+        t, tti = s["return_by_term"], s["time_to_identification_s"]
+        cells = [label, s["backend"], f"{s['episodes']:,}", f"{s['return_mean']:.0f}",
+                 *(f"{t[k]:.0f}" for k in ("belief", "alignment", "distance", "smoothness")), f"{tti:.1f} s"]
+        rows.append("| " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    return ["## Where the return goes (N = 6)", "",
+            "Mean return per episode of each weighted Table I term (belief N Q(l) - 1, alignment, -0.1 x "
+            "distance in paper units, -0.001 x action change); they sum to the return.", "",
+            "| prober | backend | episodes | return | belief | alignment | distance | smoothness | "
+            "time to identification |", "|" + " --- |" * 9, *rows, ""]
 
 
 def main() -> None:
@@ -120,12 +174,12 @@ def main() -> None:
         model = os.path.basename(os.path.dirname(path))
         with open(path) as f:
             s = json.load(f)
-        transfer = bool(s.get("transfer"))
+        transfer, sample = bool(s.get("transfer")), bool(s.get("sample"))
         cmd = (f"isli eval --checkpoint models/{model} --backend {s['backend']} --n {s['n_agents']} "
                f"--episodes {s['episodes']} --seed {s['seed']}"
                + ("" if s.get("leader") is None else f" --leader {s['leader']}")
-               + (" --transfer" if transfer else ""))
-        label = model + (" (trained on point masses)" if transfer else "")
+               + (" --transfer" if transfer else "") + (" --sample" if sample else ""))
+        label = model + (" (trained on point masses)" if transfer else "") + (" (sampled)" if sample else "")
         rows.append(_row(s, label, cmd, _training(model), oracle))
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "*.json"))):
         with open(path) as f:
@@ -134,13 +188,14 @@ def main() -> None:
                f"--episodes {s['episodes']} --seed {s['seed']} --json")
         rows.append(_row(s, s["policy"], cmd, "none (hand-written)", oracle))
     header = ("prober", "backend", "N", "device", "accuracy [95% CI]", "return", "return / oracle",
-              "time to identification", "training (steps, time)", "command")
+              "time to identification", "median time, misses as never", "training (steps, time)", "command")
     lines = ["# Results", "",
              "Generated by `python eval/results_table.py` from the JSON files under eval/baselines/ and "
              "eval/results/. Accuracy: the argmax of softmax(interaction counts) at the episode's end is "
              "the leader (a tie is a miss). Return: Table I's weighted sum (distance term in the paper's "
              "length unit). Time to identification: first step from which the argmax stays on the leader, "
-             "over identified episodes.", "",
+             "the mean over identified episodes; then the median over all episodes, a miss counting as "
+             "never. Greedy actions unless marked (sampled).", "",
              "Figures (`python eval/figures.py`): [training return](figures/training_return_n6.png) "
              "(paper Fig. 3: the S5 prober and the feed-forward ablation, seed 0 each), "
              "[prober distance to the leader vs the other agents, "
@@ -150,7 +205,7 @@ def main() -> None:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
-    lines += ["", *targets(oracle)]
+    lines += ["", *targets(oracle), *return_terms()]
     with open(os.path.join(ROOT, "eval", "RESULTS.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))

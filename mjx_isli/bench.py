@@ -33,7 +33,6 @@ import argparse
 import dataclasses
 import datetime
 import hashlib
-import json
 import math
 import os
 import platform
@@ -48,6 +47,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mjx_isli.atomic import write_json
 
 SECTIONS = ("env", "mjc", "train", "eval", "latency", "flops")
 SECTION_SHARES = {"env": 0.30, "mjc": 0.04, "train": 0.34, "eval": 0.18, "latency": 0.04, "flops": 0.10}
@@ -532,19 +533,14 @@ def git_commit() -> dict[str, Any]:
 
 
 class Report:
-    """The JSON document, rewritten atomically (temporary file + ``os.replace``) on every ``flush``."""
+    """The JSON document, rewritten atomically (``atomic.write_json``) on every ``flush``."""
 
     def __init__(self, path: str, header: dict[str, Any]):
         self.path = path
         self.doc: dict[str, Any] = {**header, "complete": False, "sections": {}}
 
     def flush(self) -> None:
-        folder = os.path.dirname(os.path.abspath(self.path))
-        os.makedirs(folder, exist_ok=True)
-        tmp = f"{self.path}.tmp{os.getpid()}"
-        with open(tmp, "w") as f:
-            json.dump(_jsonable(self.doc), f, indent=1)
-        os.replace(tmp, self.path)
+        write_json(self.path, _jsonable(self.doc), indent=1)
 
 
 class Budget:

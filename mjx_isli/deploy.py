@@ -20,8 +20,7 @@ projection, the S5 blocks x + GLU(GELU(SSM(LayerNorm(x)))) with the state zeroed
 acting does not read it.
 
 File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float32 arrays and no pickles
-(``np.load(allow_pickle=False)`` reads it), written atomically (a temporary file in the target folder,
-then ``os.replace``, as ``ppo/checkpoint.py`` writes checkpoints):
+(``np.load(allow_pickle=False)`` reads it), written atomically (``atomic.atomic_write``):
   meta                          0-d str array, JSON: kind, format, n_agents, obs_low/obs_high (N + 1, 2),
                                 action_mode, action_bins, accel_bins (bin index -> m/s^2, from
                                 ``actions.bin_values``), max_accel, prober_max_speed, ctrl_dt, network
@@ -55,11 +54,12 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from mjx_isli.atomic import atomic_write
 
 EXPORT_KIND = "isli-numpy-policy"
 EXPORT_FORMAT = 1  # bump when the file layout changes
@@ -176,25 +176,10 @@ def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
     ck = checkpoint.load_meta(path)
     scenario = from_dict(ck["scenario"])
     prober = load_prober(path, make_env(scenario, backend="pointmass"), transfer=True)
-    source = {"checkpoint": os.path.abspath(path), "update": ck["update"], "env_steps": ck["env_steps"],
+    source = {"checkpoint": os.path.normpath(path), "update": ck["update"], "env_steps": ck["env_steps"],
               "backend": ck["backend"], "seed": ck.get("seed"), "versions": ck.get("versions")}
     arrays = export_arrays(prober.network, prober.params, scenario, source)
-    folder = os.path.dirname(os.path.abspath(out_path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_export_", suffix=".npz", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> what open() would have given the file
-        os.replace(tmp, out_path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    atomic_write(out_path, lambda f: np.savez(f, **arrays), binary=True)
     return json.loads(str(arrays["meta"]))
 
 

@@ -17,6 +17,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from mjx_isli.atomic import atomic_write, write_json
 from mjx_isli.baselines import make_baseline
 from mjx_isli.env import IsliEnv, make_env
 from mjx_isli.ppo.checkpoint import package_versions
@@ -91,8 +92,9 @@ def eval_command(args: argparse.Namespace) -> int:
     summary["sample"] = bool(args.sample and args.checkpoint)
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-        _write_json(os.path.join(args.out, "summary.json"), summary)
-        np.savez_compressed(os.path.join(args.out, "episodes.npz"), **result)
+        write_json(os.path.join(args.out, "summary.json"), summary)
+        atomic_write(os.path.join(args.out, "episodes.npz"), lambda f: np.savez_compressed(f, **result),
+                     binary=True)
         if args.plots:
             from mjx_isli import plots
 
@@ -102,10 +104,3 @@ def eval_command(args: argparse.Namespace) -> int:
             plots.belief_over_time(one, cfg.episode.ctrl_dt, os.path.join(args.out, "belief.png"))
     print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
     return 0
-
-
-def _write_json(path: str, obj: Any) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-    os.replace(tmp, path)

@@ -113,11 +113,12 @@ class TrainingWrapper(Wrapper):
         fresh = self._reset_with_params(es.rng, es.params)
         return fresh.pipeline_state, fresh.obs
 
-    def reset(self, rng: jax.Array, params: Any = None) -> State:
+    def reset(self, rng: jax.Array, params: Any = None, stagger: bool | None = None) -> State:
+        """``stagger``: None takes the wrapper's setting; False gives whole first episodes (evaluation)."""
         state = self._reset(rng) if params is None else self._reset_with_params(rng, params)
         batch = rng.shape[0]
         pending, pending_obs = self._pending(state.pipeline_state)
-        if self.stagger:
+        if self.stagger if stagger is None else stagger:
             offsets = jax.random.randint(jax.random.fold_in(rng[0], 0x57A6), (batch,), 0,
                                          self.env.cfg.episode.length, dtype=jnp.int32)
             state = state.replace(pipeline_state=state.pipeline_state.replace(step=offsets))

@@ -46,7 +46,8 @@ class CueEnv:
         cue = jax.vmap(lambda k: jax.random.bernoulli(k).astype(jnp.int32))(split[:, 0])
         return cue, split[:, 1]
 
-    def reset(self, keys: jax.Array) -> State:
+    def reset(self, keys: jax.Array, stagger: bool | None = None) -> State:
+        """``stagger`` is accepted for the TrainingWrapper API; these episodes always start at step 0."""
         cue, rng = self._start(keys)
         t = jnp.zeros_like(cue)
         zeros = jnp.zeros(cue.shape, jnp.float32)

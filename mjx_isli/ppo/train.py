@@ -162,8 +162,11 @@ def evaluate(env: Any, network: ActorCritic, params: Any, key: jax.Array, n_envs
     Returns () float32 ``eval_return``, ``eval_accuracy`` (fraction identified) and ``eval_episodes``.
     """
     k_reset, k_act = jax.random.split(key)
-    state = RolloutState(env.reset(jax.random.split(k_reset, n_envs)), initial_carry(network.cfg, n_envs),
-                         jnp.ones((n_envs,), bool))
+    # whole episodes: under the training wrapper's staggered starts each first episode would end at a
+    # random step, and the accuracy would be that of cut-short episodes (0.77 against 0.974 measured by
+    # `isli eval` for the shipped N = 6 prober, whose logs predate this)
+    state = RolloutState(env.reset(jax.random.split(k_reset, n_envs), stagger=False),
+                         initial_carry(network.cfg, n_envs), jnp.ones((n_envs,), bool))
     if sharding is not None:
         state = jax.lax.with_sharding_constraint(state, sharding)
 
