@@ -20,6 +20,12 @@ def _jsonl(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def _code_row(code: dict) -> str:
+    commit = code["commit"] or "not recorded (no git checkout)"
+    changes = " (with local changes)" if code.get("dirty") else ""
+    return f"| code | commit {commit}{changes}; package source SHA-256 {code['source_sha256'][:16]}... |"
+
+
 def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
     with open(os.path.join(model_dir, "meta.json")) as f:
         meta = json.load(f)
@@ -44,6 +50,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
            f"{meta['init_from']['env_steps']:,} env steps) |"] if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
+        *([_code_row(meta["code"])] if meta.get("code") else []),
         f"| reproduce | `{command}` |",
         "",
     ]

@@ -32,11 +32,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import hashlib
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 import traceback
@@ -49,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_isli.atomic import write_json
+from mjx_isli.provenance import code_identity
 
 SECTIONS = ("env", "mjc", "train", "eval", "latency", "flops")
 SECTION_SHARES = {"env": 0.30, "mjc": 0.04, "train": 0.34, "eval": 0.18, "latency": 0.04, "flops": 0.10}
@@ -507,31 +506,6 @@ def _portable_argv(argv: Sequence[str]) -> list[str]:
     return [Path(argv[0]).name, *argv[1:]] if argv else []
 
 
-def git_commit() -> dict[str, Any]:
-    """The checkout's commit and whether tracked files differ from it (None where git or .git is not
-    there, as on a copied tree), and a SHA-256 over the package's sources, which identifies the code
-    in either case."""
-    root = Path(__file__).resolve().parents[1]
-    digest = hashlib.sha256()
-    for path in sorted(Path(__file__).resolve().parent.rglob("*.py")):
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    source = {"source_sha256": digest.hexdigest()}
-    try:
-        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=root, capture_output=True,
-                             text=True, timeout=10)
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                              timeout=10)
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "dirty": None, **source}
-    # a copied tree (git archive) inside another checkout must not report that checkout's commit
-    if head.returncode or top.returncode or Path(top.stdout.strip()).resolve() != root:
-        return {"commit": None, "dirty": None, **source}
-    dirty = None if status.returncode else bool(status.stdout.strip())
-    return {"commit": head.stdout.strip(), "dirty": dirty, **source}
-
-
 class Report:
     """The JSON document, rewritten atomically (``atomic.write_json``) on every ``flush``."""
 
@@ -842,7 +816,7 @@ def run_bench(out: str, profile: Profile, sections: Sequence[str] = SECTIONS, pr
         "host": {"platform": platform.platform(), "processor": platform.processor(),
                  "cpu_count": os.cpu_count(), "python": sys.version.split()[0],
                  "load_average_1_5_15_min": list(os.getloadavg())},  # other work on the host skews timings
-        "versions": package_versions(), "git": git_commit(),
+        "versions": package_versions(), "git": code_identity(),
     }
     report = Report(out, header)
     report.flush()

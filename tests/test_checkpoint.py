@@ -65,6 +65,15 @@ def test_save_restore_is_bit_identical(trainer, uninterrupted, tmp_path, monkeyp
     assert saved["ppo"] == json.loads(json.dumps(CFG.to_dict())) and saved["format"] == checkpoint.FORMAT
 
 
+def test_run_checkpoints_record_the_code_that_made_them(uninterrupted):
+    from mjx_isli.provenance import source_sha256
+
+    out, _ = uninterrupted
+    code = checkpoint.load_meta(out)["code"]
+    assert code["source_sha256"] == source_sha256() and len(code["source_sha256"]) == 64
+    assert code["commit"] is None or len(code["commit"]) == 40
+
+
 def test_keeps_the_newest_and_resaving_is_a_no_op(trainer, uninterrupted, tmp_path):
     _, runner = uninterrupted
     meta = run_meta(trainer, "cue", None, seed=3)

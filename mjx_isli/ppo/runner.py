@@ -22,6 +22,7 @@ from tensorboardX import SummaryWriter
 
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.train import RunnerState, Trainer, TrainState
+from mjx_isli.provenance import code_identity
 
 # Fields of a checkpoint's metadata that must match the run that resumes it.
 COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
@@ -122,10 +123,12 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     call, last_call = 0, 0.0
     postfix: dict[str, str] = {}
 
+    code = code_identity()
+
     def save() -> None:
         checkpoint.save_checkpoint(out_dir, runner, runner.train.params,
                                    dict(meta, update=done, env_steps=done * spu,
-                                        versions=checkpoint.package_versions()))
+                                        versions=checkpoint.package_versions(), code=code))
 
     try:
         while done < cfg.num_updates:
