@@ -50,14 +50,18 @@ def _row(s: dict, prober: str, command: str, training: str, oracle: dict) -> tup
     # a ratio to a negative oracle return (MJX: the contact-limited oracle ends below zero) means nothing
     ratio = f"{s['return_mean'] / ref:.2f}" if ref and ref > 0 else ("n/a (oracle < 0)" if ref else "")
     tti = s["time_to_identification_s"]
-    median = s.get("time_to_identification_median_s")
-    median = "never" if "time_to_identification_median_s" in s and median is None else (
-        f"{median:.1f} s" if median is not None else "")
+    median = _median(s) if "time_to_identification_median_s" in s else ""
     leader = "" if s.get("leader") is None else f" (leader {s['leader']})"
     device = s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
     return (prober + leader, s["backend"], s["n_agents"], device,
             f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]", f"{s['return_mean']:.0f}", ratio,
             f"{tti:.1f} s" if tti is not None else "", median, training, f"`{command}`")
+
+
+def _median(s: dict) -> str:
+    """The median time to identification over all episodes; "never" when most episodes are missed."""
+    m = s["time_to_identification_median_s"]
+    return "never" if m is None else f"{m:.1f} s"
 
 
 def _load(*parts: str) -> dict | None:
@@ -128,10 +132,10 @@ def targets(oracle: dict) -> list[str]:
                 s5["accuracy"] > b["accuracy"]
                 and s5["time_to_identification_s"] < b["time_to_identification_s"])
             # the same 1,000 episodes (seed 0) for both
-            m5, mb = s5_cpu.get("time_to_identification_median_s"), b.get("time_to_identification_median_s")
             if "time_to_identification_median_s" in s5_cpu and "time_to_identification_median_s" in b:
+                m5, mb = s5_cpu["time_to_identification_median_s"], b["time_to_identification_median_s"]
                 add(f"(not the issue's measure) S5 vs {h} (N = 6): median time to identification, "
-                    "misses as never", f"{m5:.1f} s vs " + (f"{mb:.1f} s" if mb is not None else "never"),
+                    "misses as never", f"{_median(s5_cpu)} vs {_median(b)}",
                     m5 is not None and (mb is None or m5 < mb))
     return ["## Targets (issue 5)", "",
             "Judged on greedy actions (`isli eval`'s default); the sampled figures (`--sample`) are shown "

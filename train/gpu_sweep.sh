@@ -45,15 +45,13 @@ for spec in "$@"; do
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
-  python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
-    --no-progress \
-    --out "/tmp/eval_$tag" > /dev/null 2>> "$keep/train.log" \
-    && cp "/tmp/eval_$tag/summary.json" "$keep/summary_random.json"
-  if [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]]; then
+  modes=(random); [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
+  for mode in "${modes[@]}"; do
+    sample=(); [[ $mode == sampled ]] && sample=(--sample)
     python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
-      --sample --no-progress --out "/tmp/evals_$tag" > /dev/null 2>> "$keep/train.log" \
-      && cp "/tmp/evals_$tag/summary.json" "$keep/summary_sampled.json"
-  fi
+      "${sample[@]}" --no-progress --out "/tmp/eval_${tag}_$mode" > /dev/null 2>> "$keep/train.log" \
+      && cp "/tmp/eval_${tag}_$mode/summary.json" "$keep/summary_$mode.json"
+  done
   tar -cf "$out/run_$tag.tar" -C "$keep" .
   echo "== $tag: $(tail -n 1 "$run/metrics.jsonl" | cut -c1-300)"
   grep -h '"accuracy"' "$keep"/summary_*.json
