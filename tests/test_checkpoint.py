@@ -123,6 +123,9 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
     run_training(trainer, str(tmp_path), meta, max_seconds=0.0, progress=False, init_from=full_dir)
     saved = checkpoint.load_meta(str(tmp_path))
     assert saved["backend"] == "mjx" and saved["init_from"]["backend"] == "cue"
+    resumed_dir = str(tmp_path / "resumed")  # continuing the fine-tune keeps its source
+    run_training(trainer, resumed_dir, meta, resume=str(tmp_path), max_seconds=0.0, progress=False)
+    assert checkpoint.load_meta(resumed_dir)["init_from"] == saved["init_from"]
     with pytest.raises(ValueError, match="exclude each other"):
         run_training(trainer, str(tmp_path), meta, resume=full_dir, init_from=full_dir, progress=False)
 

@@ -14,7 +14,10 @@
 #
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
-# TRAIN_ARGS adds flags to every `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"). An MJX run is
+# TRAIN_ARGS adds flags to every fresh `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"). RESUME=1
+# continues the run folder INIT (made with the same STEPS; a shipped model holds no optimiser or env
+# state) with its stored configs, e.g. an earlier command's /tmp/run_<tag> on a machine still warm:
+# one schedule over several commands, and metrics.jsonl holds every part. An MJX run is
 # evaluated greedy only (10,000 MJX episodes take about 80 s on an H100) unless SAMPLE_MJX=1.
 # Run from the repo root with .whl carried (../shared/tools/device-wheels.sh); NO_WHEELS=1 PRESET=smoke
 # tries it on a CPU.
@@ -36,11 +39,20 @@ for spec in "$@"; do
   ff=(); [[ $kind == ff ]] && ff=(--ff)
   backend=pointmass; [[ $kind == mjx ]] && backend=mjx
   init=(); [[ -n $from ]] && init=(--init "$from")
+  args=(--preset "${PRESET:-fast}" ${TRAIN_ARGS:-})
   keep=/tmp/keep_$tag run=/tmp/run_$tag
-  rm -rf "$keep" "$run" && mkdir -p "$keep"
+  rm -rf "$keep" && mkdir -p "$keep"
+  if [[ -n ${RESUME:-} ]]; then  # continue INIT's run (its stored configs) in place, or a copy's
+    init=(--resume "$from") args=()
+    if [[ $(realpath -m "$from") != $(realpath -m "$run") ]]; then
+      rm -rf "$run" && mkdir -p "$run" && cp "$from/metrics.jsonl" "$run/"
+    fi
+  else
+    rm -rf "$run"
+  fi
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
-  python3 -m mjx_isli.cli train --preset "${PRESET:-fast}" --backend "$backend" --n "$n" --seed "$seed" \
-    "${ff[@]}" "${init[@]}" ${TRAIN_ARGS:-} \
+  python3 -m mjx_isli.cli train --backend "$backend" --n "$n" --seed "$seed" \
+    "${ff[@]}" "${init[@]}" "${args[@]}" \
     --steps "${STEPS:-500000000}" --max-minutes "$minutes" --out "$run" --no-progress 2>&1 \
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)

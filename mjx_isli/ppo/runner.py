@@ -107,6 +107,9 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     os.makedirs(out_dir, exist_ok=True)
     if resume is not None:
         runner = restore_runner(trainer, resume, meta)
+        source = checkpoint.load_meta(resume).get("init_from")
+        if source is not None:  # a resumed fine-tune keeps the record of where it started
+            meta = dict(meta, init_from=source)
     else:
         runner = trainer.init(jax.random.PRNGKey(meta["seed"]))
         if init_from is not None:
