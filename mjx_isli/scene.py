@@ -12,6 +12,7 @@ positions. Physical parameters (mass, friction, solver) come from ``cfg.mjx``.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 from pathlib import Path
 
 import mujoco
@@ -19,7 +20,21 @@ import numpy as np
 
 from mjx_isli.config import ScenarioConfig
 
-ASSETS = Path(__file__).resolve().parents[1] / "assets"
+CHECKOUT_ASSETS = Path(__file__).resolve().parents[1] / "assets"
+
+
+def assets_dir(checkout: Path = CHECKOUT_ASSETS) -> Path:
+    """assets/ of a source checkout (editable install or PYTHONPATH), else the installed wheel's copy
+    (pyproject.toml maps assets/ to the package ``mjx_isli.assets``)."""
+    if (checkout / "arena.xml").is_file():
+        return checkout
+    spec = importlib.util.find_spec("mjx_isli.assets")  # a data folder: a namespace package
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError(f"no MJCF assets: neither {checkout} nor an installed mjx_isli/assets")
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
+ASSETS = assets_dir()
 ROBOT_XML = ASSETS / "turbopi.xml"
 ARENA_XML = ASSETS / "arena.xml"
 

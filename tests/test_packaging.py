@@ -1,0 +1,33 @@
+"""Packaging: the wheel lists every subpackage and ships the MJCF assets where scene.py finds them."""
+
+import tomllib
+import types
+from pathlib import Path
+
+import pytest
+
+from mjx_isli import scene
+
+ROOT = Path(__file__).resolve().parents[1]
+SETUPTOOLS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+
+
+def test_every_subpackage_is_listed():
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "mjx_isli").rglob("__init__.py")}
+    assert set(SETUPTOOLS["packages"]) == found | {"mjx_isli.assets"}
+
+
+def test_assets_ship_as_package_data():
+    folder = ROOT / SETUPTOOLS["package-dir"]["mjx_isli.assets"]
+    assert folder == scene.ASSETS and {scene.ROBOT_XML, scene.ARENA_XML} <= set(folder.glob("*.xml"))
+    assert SETUPTOOLS["package-data"]["mjx_isli.assets"] == ["*.xml"]
+
+
+def test_an_installed_package_finds_its_assets(tmp_path, monkeypatch):
+    installed = tmp_path / "site" / "mjx_isli" / "assets"
+    spec = types.SimpleNamespace(submodule_search_locations=[str(installed)])
+    monkeypatch.setattr(scene.importlib.util, "find_spec", lambda name: spec)
+    assert scene.assets_dir(tmp_path / "no-checkout") == installed
+    monkeypatch.setattr(scene.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(FileNotFoundError, match="no-checkout"):
+        scene.assets_dir(tmp_path / "no-checkout")
