@@ -125,7 +125,11 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
     assert saved["backend"] == "mjx" and saved["init_from"]["backend"] == "cue"
     resumed_dir = str(tmp_path / "resumed")  # continuing the fine-tune keeps its source
     run_training(trainer, resumed_dir, meta, resume=str(tmp_path), max_seconds=0.0, progress=False)
-    assert checkpoint.load_meta(resumed_dir)["init_from"] == saved["init_from"]
+    resumed = checkpoint.load_meta(resumed_dir)
+    assert resumed["init_from"] == saved["init_from"]
+    assert resumed["train_wall_s"] > saved["train_wall_s"] > 0  # the wall clock adds up over invocations
+    with open(os.path.join(resumed_dir, "metrics.jsonl")) as f:
+        assert json.loads(f.readline())["wall_s"] > saved["train_wall_s"]
     with pytest.raises(ValueError, match="exclude each other"):
         run_training(trainer, str(tmp_path), meta, resume=full_dir, init_from=full_dir, progress=False)
 

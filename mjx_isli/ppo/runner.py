@@ -105,11 +105,13 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         raise ValueError("--resume and --init exclude each other: a resumed run already has its parameters")
     cfg = trainer.cfg
     os.makedirs(out_dir, exist_ok=True)
+    before = 0.0  # s of training wall clock in earlier invocations of this run
     if resume is not None:
         runner = restore_runner(trainer, resume, meta)
-        source = checkpoint.load_meta(resume).get("init_from")
-        if source is not None:  # a resumed fine-tune keeps the record of where it started
-            meta = dict(meta, init_from=source)
+        saved = checkpoint.load_meta(resume)
+        before = float(saved.get("train_wall_s", 0.0))
+        if saved.get("init_from") is not None:  # a resumed fine-tune keeps the record of where it started
+            meta = dict(meta, init_from=saved["init_from"])
     else:
         runner = trainer.init(jax.random.PRNGKey(meta["seed"]))
         if init_from is not None:
@@ -131,6 +133,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     def save() -> None:
         checkpoint.save_checkpoint(out_dir, runner, runner.train.params,
                                    dict(meta, update=done, env_steps=done * spu,
+                                        train_wall_s=before + time.monotonic() - start,
                                         versions=checkpoint.package_versions(), code=code))
 
     try:
@@ -153,7 +156,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                 for name, v in ev.items():
                     writer.add_scalar(f"eval/{name.removeprefix('eval_')}", float(v), done * spu)
                 postfix["eval_acc"] = f"{float(ev['eval_accuracy']):.3f}"
-            line = {"env_steps": done * spu, "wall_s": time.monotonic() - start,
+            line = {"env_steps": done * spu, "wall_s": before + time.monotonic() - start,
                     "steps_per_second": len(metrics["loss"]) * spu / last_call}
             if finished.any():
                 w = metrics["episodes"][finished]
