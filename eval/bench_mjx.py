@@ -4,7 +4,8 @@ One env step is one control step (ctrl_dt / sim_dt physics steps) under random a
 in the 0.5 m/s^2 disc, redrawn every control step), robots starting on the scene's 0.5 m grid. Reports,
 per N and batch size: compile time of the jitted, scanned rollout, env steps/s and physics steps/s,
 the mean number of active contacts (distance <= 0) and the candidate contacts MJX evaluates on every
-step. MuJoCo C: mj_step on the same model, one thread, the same drive-force law.
+step. MuJoCo C: mj_step on the same model, one thread, the same drive-force law
+(``mjx_isli.bench.mujoco_c_throughput``, shared with ``isli bench``).
 
     python eval/bench_mjx.py eval/bench_mjx_cpu.json --n 6 30 --batch 16 64 256
 """
@@ -12,17 +13,17 @@ step. MuJoCo C: mj_step on the same model, one thread, the same drive-force law.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from importlib import metadata
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
+from mjx_isli.atomic import write_json
 from mjx_isli.backends.mjx import MjxBackend, active_contacts, candidate_contacts
+from mjx_isli.bench import mujoco_c_throughput
 from mjx_isli.config import default_config
 
 MAX_ACCEL = 0.5  # m/s^2, the controllers' clip (config swarm.max_accel)
@@ -74,32 +75,6 @@ def bench_mjx(n: int, batch: int, steps: int) -> dict:
     }
 
 
-def bench_c(n: int, steps: int) -> dict:
-    """MuJoCo C, one thread: the same model and drive law (force mode, F = m a clipped)."""
-    cfg = default_config(n)
-    be = MjxBackend(cfg)
-    model, idx = be.mj_model, be.index
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, 0)
-    rng = np.random.default_rng(0)
-    limit = min(cfg.mjx.motor_force, cfg.mjx.floor_friction * cfg.mjx.robot_mass * 9.81)
-    ncon = 0
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        r = MAX_ACCEL * np.sqrt(rng.uniform(size=be.n_robots))
-        th = rng.uniform(0, 2 * np.pi, be.n_robots)
-        force = cfg.mjx.robot_mass * np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
-        norm = np.linalg.norm(force, axis=1, keepdims=True)
-        data.ctrl[idx.drive] = force * np.minimum(1.0, limit / np.maximum(norm, 1e-9))
-        for _ in range(be.n_substeps):
-            mujoco.mj_step(model, data)
-        ncon += data.ncon
-    run_s = time.perf_counter() - t0
-    return {"n_agents": n, "control_steps": steps, "env_steps_per_s": round(steps / run_s, 1),
-            "physics_steps_per_s": round(steps * be.n_substeps / run_s, 1),
-            "mean_active_contacts": round(ncon / steps, 3)}
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", help="JSON output path")
@@ -116,13 +91,12 @@ def main() -> None:
         "mjx": [], "mujoco_c": [],
     }
     for n in args.n:
-        out["mujoco_c"].append(bench_c(n, args.c_steps))
+        out["mujoco_c"].append(mujoco_c_throughput(n, args.c_steps, repeats=1))
         print(out["mujoco_c"][-1], flush=True)
         for b in args.batch:
             out["mjx"].append(bench_mjx(n, b, args.steps))
             print(out["mjx"][-1], flush=True)
-    with open(args.out, "w") as f:
-        json.dump(out, f, indent=2)
+    write_json(args.out, out)
 
 
 if __name__ == "__main__":
