@@ -38,9 +38,13 @@ def leader_belief(counts: jax.Array) -> jax.Array:
     return jax.nn.softmax(counts.astype(jnp.float32), axis=-1)
 
 
+def choice(counts: jax.Array) -> jax.Array:
+    """The agent the belief points at: the unique maximum of the counts, -1 on a tie. (..., N) -> (...)."""
+    top = jnp.max(counts, axis=-1, keepdims=True)
+    unique = jnp.sum(counts == top, axis=-1) == 1
+    return jnp.where(unique, jnp.argmax(counts, axis=-1), -1).astype(jnp.int32)
+
+
 def identified(counts: jax.Array, leader: jax.Array) -> jax.Array:
     """True where the unique maximum of the counts is the leader's (a tie is a miss). (..., N) -> (...)."""
-    top = jnp.max(counts, axis=-1, keepdims=True)
-    n_top = jnp.sum(counts == top, axis=-1)
-    leader_count = jnp.take_along_axis(counts, jnp.expand_dims(leader, -1), axis=-1)[..., 0]
-    return (n_top == 1) & (leader_count == top[..., 0])
+    return choice(counts) == leader

@@ -35,6 +35,8 @@ class Accumulators:
     dist_sum: jax.Array  # (B, N) float32, sum over the second half of the episode of ||p_p - p_i||, m
     leader_dist_sum: jax.Array  # (B,) float32, the same for the leader, m
     term_ret: dict  # name -> (B,) float32, the return of each weighted Table I term (they sum to ret)
+    choice: jax.Array  # (B,) int32, the agent the belief points at now (prober.choice; -1 on a tie)
+    choice_since: jax.Array  # (B,) int32, the first step of the current choice's unbroken run
 
 
 @struct.dataclass
@@ -52,7 +54,9 @@ def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int) -> Carr
     n = env.n_agents
     acc = Accumulators(ret=jnp.zeros(n_episodes), last_miss=jnp.full(n_episodes, -1, jnp.int32),
                        dist_sum=jnp.zeros((n_episodes, n)), leader_dist_sum=jnp.zeros(n_episodes),
-                       term_ret={k: jnp.zeros(n_episodes) for k in rewards.weights(env.cfg.reward)})
+                       term_ret={k: jnp.zeros(n_episodes) for k in rewards.weights(env.cfg.reward)},
+                       choice=jnp.full(n_episodes, -1, jnp.int32),
+                       choice_since=jnp.zeros(n_episodes, jnp.int32))
     return Carry(state=state, policy=prober.init_carry(n_episodes), first=jnp.ones(n_episodes, bool),
                  acc=acc, key=k_run)
 
@@ -63,7 +67,8 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
     state = jax.vmap(env.step)(c.state, action)
     es = state.pipeline_state
     n, length = env.n_agents, env.cfg.episode.length
-    ok = prober_lib.identified(es.counts, es.leader)
+    choice = prober_lib.choice(es.counts)
+    ok = choice == es.leader  # prober.identified
     late = (es.step > length - length // 2)[:, None]  # the last 50% of the episode (paper Fig. 4)
     dist = jnp.linalg.norm(es.positions[:, :n] - es.positions[:, n:], axis=-1)
     leader_dist = jnp.take_along_axis(dist, es.leader[:, None], axis=1)[:, 0]
@@ -72,7 +77,9 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
                        last_miss=jnp.where(ok, c.acc.last_miss, es.step),
                        dist_sum=c.acc.dist_sum + jnp.where(late, dist, 0.0),
                        leader_dist_sum=c.acc.leader_dist_sum + jnp.where(late[:, 0], leader_dist, 0.0),
-                       term_ret={k: c.acc.term_ret[k] + w[k] * state.metrics[f"r_{k}"] for k in w})
+                       term_ret={k: c.acc.term_ret[k] + w[k] * state.metrics[f"r_{k}"] for k in w},
+                       choice=choice,
+                       choice_since=jnp.where(choice == c.acc.choice, c.acc.choice_since, es.step))
     out = prober_lib.leader_belief(es.counts) if record else None
     return Carry(state=state, policy=policy, first=jnp.zeros_like(c.first), acc=acc, key=key), out
 
@@ -85,7 +92,9 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     ``time_to_identification`` (B,) steps (first step from which the argmax stays on the leader; NaN
     where the episode ends unidentified),
     ``final_distance`` (B,) m, ``leader_mean_distance`` (B,) and ``agent_mean_distance`` (B, N) m over the
-    last half, ``leader`` (B,), ``counts`` (B, N), and ``belief`` (T, B, N) when ``record_belief``.
+    last half, ``leader`` (B,), ``counts`` (B, N), ``choice`` (B,) the agent the final belief points at
+    (-1 on a tie) and ``choice_since`` (B,) the step from which it did (the time to identification where
+    the choice is the leader), and ``belief`` (T, B, N) when ``record_belief``.
     """
     length = env.cfg.episode.length
     chunk = min(chunk, length)
@@ -130,6 +139,8 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             "agent_mean_distance": host(c.acc.dist_sum, np.float64) / half,
             "leader": host(es.leader),
             "counts": host(es.counts),
+            "choice": host(c.acc.choice),
+            "choice_since": host(c.acc.choice_since),
         }
         if record_belief:
             out["belief"] = np.concatenate([np.asarray(b)[:, :n_episodes] for b in beliefs], axis=0)
@@ -138,10 +149,34 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     return run
 
 
+# A miss "locks on" when the follower its final belief points at holds at least this share of the
+# interactions (chosen here, for the S5 prober's misses: they commit early and stop probing others).
+LOCK_SHARE = 0.8
+
+
+def _misses(result: dict, ctrl_dt: float) -> dict:
+    """How the unidentified episodes end: on a tie, or on a wrong choice, locked on or not, and from when."""
+    miss = ~result["identified"]
+    counts = result["counts"][miss].astype(np.float64)
+    share = counts.max(axis=-1) / np.maximum(counts.sum(axis=-1), 1.0)  # the top agent's share
+    wrong = result["choice"][miss] >= 0  # a tie points at no one
+    since = result["choice_since"][miss][wrong] * ctrl_dt
+    return {
+        "count": int(miss.sum()),
+        "ties": int((~wrong).sum()),
+        "lock_share": LOCK_SHARE,
+        "locked_on_one_follower": int((wrong & (share >= LOCK_SHARE)).sum()),
+        "top_share_median": float(np.median(share)) if share.size else None,
+        "wrong_choice_since_median_s": float(np.median(since)) if since.size else None,
+        "wrong_choice_since_quartiles_s": [float(q) for q in np.percentile(since, [25, 75])] if since.size
+        else None,
+    }
+
+
 def summarise(result: dict, ctrl_dt: float) -> dict:
     """Headline figures of a ``make_runner`` result: accuracy with its 95% Wilson interval, returns (and
     the mean return of each reward term), time to identification (the mean over identified episodes, and
-    the median over all with misses as never), final and last-half distances."""
+    the median over all with misses as never), final and last-half distances, and how the misses end."""
     from mjx_isli.stats import wilson_interval
 
     ok = result["identified"]
@@ -165,4 +200,5 @@ def summarise(result: dict, ctrl_dt: float) -> dict:
         "time_to_identification_median_s": float(median_all) * ctrl_dt if np.isfinite(median_all) else None,
         "final_distance_mean": float(np.mean(result["final_distance"])),
         "leader_mean_distance_last_half": float(np.mean(result["leader_mean_distance"])),
+        **({"misses": _misses(result, ctrl_dt)} if "choice" in result else {}),
     }

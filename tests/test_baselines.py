@@ -27,6 +27,24 @@ def test_oracle_identifies_the_leader(env):
     terms = sum(result[f"return_{k}"] for k in ("belief", "alignment", "distance", "smoothness"))
     np.testing.assert_allclose(terms, result["return"], rtol=1e-4, atol=1e-2)
     assert s["return_by_term"]["belief"] > 0 > s["return_by_term"]["distance"]
+    # where the final choice is the leader, it has held since the time to identification
+    ok = result["identified"]
+    np.testing.assert_array_equal(result["choice"][ok], result["leader"][ok])
+    np.testing.assert_array_equal(result["choice_since"][ok], result["time_to_identification"][ok])
+
+
+def test_misses_tell_ties_from_locked_wrong_choices():
+    """Four episodes: identified; a tie; a wrong choice with 90% of the interactions since step 100;
+    a wrong choice with 50% since step 300."""
+    counts = np.array([[9, 1, 0], [5, 5, 0], [1, 9, 0], [2, 5, 3]])
+    result = {"identified": np.array([True, False, False, False]), "return": np.zeros(4),
+              "time_to_identification": np.array([40.0, np.nan, np.nan, np.nan]),
+              "final_distance": np.zeros(4), "leader_mean_distance": np.zeros(4), "counts": counts,
+              "choice": np.array([0, -1, 1, 1]), "choice_since": np.array([40, 7, 100, 300])}
+    m = summarise(result, 0.05)["misses"]
+    assert (m["count"], m["ties"], m["locked_on_one_follower"]) == (3, 1, 1)
+    assert m["top_share_median"] == pytest.approx(0.5)
+    assert m["wrong_choice_since_median_s"] == pytest.approx(10.0)  # steps 100 and 300 at 0.05 s
 
 
 def test_median_time_to_identification_counts_misses_as_never():
