@@ -36,7 +36,10 @@ def training_curves() -> None:
     runs = {}
     for path in sorted(glob.glob(os.path.join(ROOT, "models", "pointmass-n6*", "metrics.jsonl"))):
         rows = [r for r in _jsonl(path) if "episode_return" in r]
-        label = os.path.basename(os.path.dirname(path))
+        with open(os.path.join(os.path.dirname(path), "meta.json")) as f:
+            meta = json.load(f)
+        arch = "S5" if meta["ppo"]["network"]["memory"] else "feed-forward"
+        label = f"{arch}, seed {meta['seed']} ({os.path.basename(os.path.dirname(path))})"
         steps = np.array([r["env_steps"] for r in rows])
         runs[label] = (steps, np.array([r["episode_return"] for r in rows]))
     with open(os.path.join(ROOT, "eval", "baselines", "pointmass_oracle_n6.json")) as f:
@@ -71,7 +74,10 @@ def accuracy_vs_n() -> None:
         with open(path) as f:
             s = json.load(f)
         with open(os.path.join(ROOT, "models", os.path.basename(os.path.dirname(path)), "meta.json")) as f:
-            memory = json.load(f)["ppo"]["network"]["memory"]
+            meta = json.load(f)
+        if meta["seed"] != 0:  # one prober per N and architecture: seed 0 (Fig. 3 shows the second seed)
+            continue
+        memory = meta["ppo"]["network"]["memory"]
         label = "S5 prober (PPO)" if memory else "feed-forward prober (PPO)"
         rows.setdefault(label, []).append((s["n_agents"], s["accuracy"], *s["accuracy_ci95"]))
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "pointmass_*_n*.json"))):

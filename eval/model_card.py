@@ -12,6 +12,8 @@ import argparse
 import json
 import os
 
+from mjx_isli.provenance import code_identity
+
 
 def _jsonl(path: str) -> list[dict]:
     if not os.path.exists(path):
@@ -20,10 +22,16 @@ def _jsonl(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def _code_row(code: dict) -> str:
+def _code_row(code: dict, here: dict) -> str:
+    """``here``: this checkout's ``provenance.code_identity()``. A machine's copied tree may carry stale
+    git metadata; where its package sources hash to this clean checkout's, the card names this commit."""
     commit = code["commit"] or "not recorded (no git checkout)"
     changes = " (with local changes)" if code.get("dirty") else ""
-    return f"| code | commit {commit}{changes}; package source SHA-256 {code['source_sha256'][:16]}... |"
+    proven = (code.get("dirty") or not code["commit"]) and here["dirty"] is False \
+        and here["source_sha256"] == code["source_sha256"]
+    same = f"; the package sources of commit {here['commit'][:7]}" if proven else ""
+    return (f"| code | git metadata: commit {commit}{changes}; package source SHA-256 "
+            f"{code['source_sha256'][:16]}...{same} |")
 
 
 def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
@@ -50,7 +58,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
            f"{meta['init_from']['env_steps']:,} env steps) |"] if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
-        *([_code_row(meta["code"])] if meta.get("code") else []),
+        *([_code_row(meta["code"], code_identity())] if meta.get("code") else []),
         f"| reproduce | `{command}` |",
         "",
     ]

@@ -171,6 +171,37 @@ def return_terms() -> list[str]:
             "time to identification |", "|" + " --- |" * 9, *rows, ""]
 
 
+def misses() -> list[str]:
+    """How each N = 6 point-mass prober's unidentified episodes end (summaries with a "misses" field)."""
+    picks = [*((f"{m}, {mode}", ("eval", "results", m, f)) for m in ("pointmass-n6", "pointmass-n6-ff")
+               for mode, f in (("greedy", "summary_cpu1000.json"), ("sampled", "summary_sampled.json"))),
+             *((p, ("eval", "baselines", f"pointmass_{p}_n6.json"))
+               for p in ("centre", "front-runner", "probe-in-turn", "random"))]
+    rows = []
+    for label, parts in picks:
+        s = _load(*parts)
+        if not s or "misses" not in s:
+            continue
+        m = s["misses"]
+        since = ("" if m["wrong_choice_since_median_s"] is None else
+                 "{:.1f} s [{:.1f}, {:.1f}]".format(m["wrong_choice_since_median_s"],
+                                                    *m["wrong_choice_since_quartiles_s"]))
+        share = "" if m["top_share_median"] is None else f"{m['top_share_median']:.2f}"
+        cells = [label, f"{s['episodes']:,}", f"{m['count']:,}", f"{m['ties']:,}",
+                 f"{m['locked_on_one_follower']:,}", share, since]
+        rows.append("| " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    lock = int(100 * s["misses"]["lock_share"])
+    return ["## How the misses end (point mass, N = 6)", "",
+            "A miss ends on a tie or on a wrong choice (the unique argmax of the counts on a follower). "
+            f"Locked on: the wrong choice holds at least {lock}% of all interactions. Wrong choice since: "
+            "the step from which the final wrong choice held to the end, median [quartiles]. Same seeds "
+            "and commands as the rows above.", "",
+            "| prober | episodes | misses | ties | wrong, locked on one follower | median share of the top "
+            "agent | wrong choice since |", "|" + " --- |" * 7, *rows, ""]
+
+
 def main() -> None:
     oracle = _oracle_returns()
     rows = []
@@ -201,7 +232,7 @@ def main() -> None:
              "the mean over identified episodes; then the median over all episodes, a miss counting as "
              "never. Greedy actions unless marked (sampled).", "",
              "Figures (`python eval/figures.py`): [training return](figures/training_return_n6.png) "
-             "(paper Fig. 3: the S5 prober and the feed-forward ablation, seed 0 each), "
+             "(paper Fig. 3: the S5 prober, seeds 0 and 1, and the feed-forward ablation, seed 0), "
              "[prober distance to the leader vs the other agents, "
              "leader = agent 3, 10,000 episodes](figures/distance_histogram_pointmass-n6.png) (Fig. 4), "
              "[belief over one episode](figures/belief_pointmass-n6.png) (Fig. 5), "
@@ -209,7 +240,7 @@ def main() -> None:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
-    lines += ["", *targets(oracle), *return_terms()]
+    lines += ["", *targets(oracle), *return_terms(), *misses()]
     with open(os.path.join(ROOT, "eval", "RESULTS.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))
