@@ -23,8 +23,9 @@ def _jsonl(path: str) -> list[dict]:
 
 
 def _code_row(code: dict, here: dict) -> str:
-    """``here``: this checkout's ``provenance.code_identity()``. A machine's copied tree may carry stale
-    git metadata; where its package sources hash to this clean checkout's, the card names this commit."""
+    """``here``: this checkout's ``provenance.code_identity(package_only=True)``. A machine's copied tree
+    may carry stale git metadata; where its package sources hash to those of this checkout, whose package
+    is as committed, the card names this commit."""
     commit = code["commit"] or "not recorded (no git checkout)"
     changes = " (with local changes)" if code.get("dirty") else ""
     proven = (code.get("dirty") or not code["commit"]) and here["dirty"] is False \
@@ -58,7 +59,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
            f"{meta['init_from']['env_steps']:,} env steps) |"] if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
-        *([_code_row(meta["code"], code_identity())] if meta.get("code") else []),
+        *([_code_row(meta["code"], code_identity(package_only=True))] if meta.get("code") else []),
         f"| reproduce | `{command}` |",
         "",
     ]

@@ -22,16 +22,17 @@ def source_sha256() -> str:
     return digest.hexdigest()
 
 
-def code_identity() -> dict[str, Any]:
-    """``commit`` and ``dirty`` (tracked files differ from it) of the checkout, None where git or .git is
-    not there, and ``source_sha256``."""
+def code_identity(package_only: bool = False) -> dict[str, Any]:
+    """``commit`` and ``dirty`` (tracked files differ from it; with ``package_only``, files of the package
+    only) of the checkout, None where git or .git is not there, and ``source_sha256``."""
     source = {"source_sha256": source_sha256()}
     try:
         top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=ROOT, capture_output=True,
                              text=True, timeout=10)
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                               timeout=10)
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        scope = ["--", PACKAGE.name] if package_only else []
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *scope], cwd=ROOT,
                                 capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None, **source}
