@@ -12,7 +12,7 @@ import argparse
 import json
 import os
 
-from mjx_isli.provenance import code_identity
+from mjx_isli.provenance import commit_with_sources
 
 
 def _jsonl(path: str) -> list[dict]:
@@ -22,15 +22,13 @@ def _jsonl(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def _code_row(code: dict, here: dict) -> str:
-    """``here``: this checkout's ``provenance.code_identity(package_only=True)``. A machine's copied tree
-    may carry stale git metadata; where its package sources hash to those of this checkout, whose package
-    is as committed, the card names this commit."""
+def _code_row(code: dict, committed_in: str | None) -> str:
+    """``committed_in``: ``provenance.commit_with_sources`` of the run's source hash. A machine's copied
+    tree may carry stale git metadata; the commit whose package sources hash the same is named then."""
     commit = code["commit"] or "not recorded (no git checkout)"
     changes = " (with local changes)" if code.get("dirty") else ""
-    proven = (code.get("dirty") or not code["commit"]) and here["dirty"] is False \
-        and here["source_sha256"] == code["source_sha256"]
-    same = f"; the package sources of commit {here['commit'][:7]}" if proven else ""
+    proven = (code.get("dirty") or not code["commit"]) and committed_in
+    same = f"; the package sources of commit {committed_in[:7]}" if proven else ""
     return (f"| code | git metadata: commit {commit}{changes}; package source SHA-256 "
             f"{code['source_sha256'][:16]}...{same} |")
 
@@ -59,7 +57,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
            f"{meta['init_from']['env_steps']:,} env steps) |"] if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
-        *([_code_row(meta["code"], code_identity(package_only=True))] if meta.get("code") else []),
+        *([_code_row(c, commit_with_sources(c["source_sha256"]))] if (c := meta.get("code")) else []),
         f"| reproduce | `{command}` |",
         "",
     ]

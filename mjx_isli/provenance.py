@@ -7,32 +7,72 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 PACKAGE = Path(__file__).resolve().parent
 ROOT = PACKAGE.parent
 
 
-def source_sha256() -> str:
-    """SHA-256 over the package's ``*.py`` files, each with its path relative to the repository."""
+def _sha256(files: dict[str, bytes]) -> str:
+    """SHA-256 over (path relative to the repository, bytes) pairs in path order."""
     digest = hashlib.sha256()
-    for path in sorted(PACKAGE.rglob("*.py")):
-        digest.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes())
+    for rel in sorted(files, key=PurePosixPath):
+        digest.update(rel.encode() + b"\0" + files[rel])
     return digest.hexdigest()
 
 
-def code_identity(package_only: bool = False) -> dict[str, Any]:
-    """``commit`` and ``dirty`` (tracked files differ from it; with ``package_only``, files of the package
-    only) of the checkout, None where git or .git is not there, and ``source_sha256``."""
+def source_sha256() -> str:
+    """SHA-256 over the package's ``*.py`` files, each with its path relative to the repository."""
+    return _sha256({p.relative_to(ROOT).as_posix(): p.read_bytes() for p in PACKAGE.rglob("*.py")})
+
+
+def _git(root: Path, *args: str, data: bytes | None = None) -> bytes:
+    return subprocess.run(["git", *args], cwd=root, input=data, capture_output=True, check=True,
+                          timeout=60).stdout
+
+
+def commit_with_sources(sha256: str, root: Path = ROOT, package: str = PACKAGE.name,
+                        depth: int = 200) -> str | None:
+    """The oldest commit of the newest unbroken run of commits (of the last ``depth``) whose package
+    sources hash to ``sha256`` (``source_sha256``'s digest): where a result's own git metadata is stale
+    (a machine's copied tree), the commit that its code was committed in. None if none matches or there
+    is no git."""
+    try:
+        return _commit_with_sources(sha256, root, package, depth)
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _commit_with_sources(sha256: str, root: Path, package: str, depth: int) -> str | None:
+    found = None
+    for commit in _git(root, "log", f"-n{depth}", "--format=%H").decode().split():  # newest first
+        names = [n for n in _git(root, "ls-tree", "-r", "--name-only", commit, "--", package).decode()
+                 .splitlines() if n.endswith(".py")]
+        blobs = _git(root, "cat-file", "--batch", data="".join(f"{commit}:{n}\n" for n in names).encode())
+        files, at = {}, 0
+        for name in names:  # each blob: "<oid> blob <size>\n<bytes>\n"
+            header_end = blobs.index(b"\n", at)
+            size = int(blobs[at:header_end].split()[2])
+            files[name] = blobs[header_end + 1:header_end + 1 + size]
+            at = header_end + 2 + size
+        if _sha256(files) == sha256:
+            found = commit
+        elif found is not None:
+            break
+    return found
+
+
+def code_identity() -> dict[str, Any]:
+    """``commit`` and ``dirty`` (tracked files differ from it) of the checkout, None where git or .git is
+    not there, and ``source_sha256``."""
     source = {"source_sha256": source_sha256()}
     try:
         top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=ROOT, capture_output=True,
                              text=True, timeout=10)
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                               timeout=10)
-        scope = ["--", PACKAGE.name] if package_only else []
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *scope], cwd=ROOT,
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
                                 capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None, **source}

@@ -1,25 +1,48 @@
-"""eval/model_card.py: the code row names a commit only where the sources prove it."""
+"""eval/model_card.py and provenance.commit_with_sources: a card names a commit only where the sources
+prove it."""
 
 import importlib.util
+import subprocess
 from pathlib import Path
+
+from mjx_isli import provenance
 
 SPEC = importlib.util.spec_from_file_location(
     "model_card", Path(__file__).resolve().parents[1] / "eval" / "model_card.py")
 model_card = importlib.util.module_from_spec(SPEC)
 SPEC.loader.exec_module(model_card)
 
-HERE = {"commit": "b820f25b756866788333b1973dd4c669fb08ee2b", "dirty": False, "source_sha256": "ab" * 32}
 
-
-def test_stale_git_metadata_with_these_sources_names_this_commit():
-    row = model_card._code_row({"commit": "ef7f797", "dirty": True, "source_sha256": "ab" * 32}, HERE)
+def test_stale_git_metadata_names_the_commit_of_the_same_sources():
+    stale = {"commit": "ef7f797", "dirty": True, "source_sha256": "ab" * 32}
+    row = model_card._code_row(stale, "b820f25b756866788333b1973dd4c669fb08ee2b")
     assert "commit ef7f797 (with local changes)" in row and "the package sources of commit b820f25" in row
+    assert "package sources of" not in model_card._code_row(stale, None)
+    clean = dict(stale, dirty=False)  # its own commit already says it
+    assert "package sources of" not in model_card._code_row(clean, "b820f25")
 
 
-def test_other_sources_or_a_dirty_checkout_name_no_commit():
-    other = {"commit": "ef7f797", "dirty": True, "source_sha256": "cd" * 32}
-    assert "package sources of" not in model_card._code_row(other, HERE)
-    same = dict(other, source_sha256="ab" * 32)
-    assert "package sources of" not in model_card._code_row(same, dict(HERE, dirty=True))
-    clean = {"commit": "ef7f797", "dirty": False, "source_sha256": "ab" * 32}  # its own commit says it
-    assert "package sources of" not in model_card._code_row(clean, HERE)
+def _commit(repo: Path, text: str) -> str:
+    (repo / "pkg" / "a.py").write_text(text)
+    subprocess.run(["git", "add", "-A"], cwd=repo, check=True)
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", text], cwd=repo,
+                   check=True)
+    return subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def test_commit_with_sources_finds_where_the_sources_were_committed(tmp_path):
+    subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "b.py").write_text("b = 2\n")
+    (tmp_path / "notes.md").write_text("not package code\n")
+    first = _commit(tmp_path, "x = 1\n")
+    (tmp_path / "notes.md").write_text("changed, the package not\n")
+    _commit(tmp_path, "x = 1\n")  # the same sources: the run's oldest commit is named
+    later = _commit(tmp_path, "x = 2\n")
+    files = {"pkg/a.py": b"x = 1\n", "pkg/b.py": b"b = 2\n"}
+    assert provenance.commit_with_sources(provenance._sha256(files), tmp_path, "pkg") == first
+    files["pkg/a.py"] = b"x = 2\n"
+    assert provenance.commit_with_sources(provenance._sha256(files), tmp_path, "pkg") == later
+    assert provenance.commit_with_sources("00" * 32, tmp_path, "pkg") is None
+    assert provenance.commit_with_sources("00" * 32, tmp_path / "no-repo", "pkg") is None
