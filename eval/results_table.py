@@ -41,10 +41,10 @@ def _training(model: str) -> str:
             rows = [json.loads(x) for x in f if x.strip()]
         if rows:
             wall = f", {rows[-1]['wall_s'] / 60:.0f} min"
-    source = meta.get("init_from")
-    if source:  # fine-tuned: the steps before, of another model or of this one's earlier version
+    start = ""
+    if source := meta.get("init_from"):  # fine-tuned: the steps before, of another model or its own past
         name = "its earlier version" if source["checkpoint"] == f"models/{model}" else source["checkpoint"]
-    start = f" after {source['env_steps'] / 1e6:.1f} M of {name}" if source else ""
+        start = f" after {source['env_steps'] / 1e6:.1f} M of {name}"
     return f"{meta['env_steps'] / 1e6:.1f} M{wall}{start}"
 
 
