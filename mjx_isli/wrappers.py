@@ -29,8 +29,9 @@ episode of any env started from. ``Pool.refreshes`` and ``Pool.fallbacks`` count
 After the step that ends an episode, ``state.done`` is 1, ``state.obs`` is already the next episode's
 first observation, and ``info["episode_return"]``, ``info["episode_identified"]`` and
 ``info["episode_distance"]`` hold the finished episode's return, identification (argmax of the belief
-is the leader, ties miss) and final prober-leader distance; elsewhere they hold the last finished
-episode's values.
+is the leader, ties miss) and final prober-leader distance, and ``info["episode_whole"]`` is 1 where it
+ran from step 0 (0 for an env's staggered first episode, cut short: training statistics leave it out);
+elsewhere they hold the last finished episode's values.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from flax import struct
 from mjx_isli import prober
 from mjx_isli.env import IsliEnv
 
-_EPISODE_KEYS = ("episode_return", "episode_identified", "episode_distance")
+_EPISODE_KEYS = ("episode_return", "episode_identified", "episode_distance", "episode_whole")
 
 REFRESH_FRACTION = 0.25  # refresh the pool once more than this fraction of it is used (module docstring)
 
@@ -118,15 +119,18 @@ class TrainingWrapper(Wrapper):
         state = self._reset(rng) if params is None else self._reset_with_params(rng, params)
         batch = rng.shape[0]
         pending, pending_obs = self._pending(state.pipeline_state)
+        whole = jnp.ones(batch, jnp.float32)  # the current episode started at step 0
         if self.stagger if stagger is None else stagger:
             offsets = jax.random.randint(jax.random.fold_in(rng[0], 0x57A6), (batch,), 0,
                                          self.env.cfg.episode.length, dtype=jnp.int32)
             state = state.replace(pipeline_state=state.pipeline_state.replace(step=offsets))
+            whole = (offsets == 0).astype(jnp.float32)
         zero = jnp.zeros(batch, jnp.float32)
         count = jnp.zeros(batch, jnp.int32)
         pool = Pool(pipeline_state=pending, obs=pending_obs, used=jnp.zeros(batch, bool), refreshes=count,
                     fallbacks=count)
-        info = dict(state.info, running_return=zero, **{k: zero for k in _EPISODE_KEYS}, pool=pool)
+        info = dict(state.info, running_return=zero, **{k: zero for k in _EPISODE_KEYS}, whole=whole,
+                    pool=pool)
         return state.replace(info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -140,8 +144,10 @@ class TrainingWrapper(Wrapper):
             "episode_return": running,
             "episode_identified": prober.identified(es.counts, es.leader).astype(jnp.float32),
             "episode_distance": nxt.metrics["prober_leader_distance"],
+            "episode_whole": state.info["whole"],
         }
-        info = dict(nxt.info, running_return=jnp.where(done, 0.0, running))
+        info = dict(nxt.info, running_return=jnp.where(done, 0.0, running),
+                    whole=jnp.where(done, 1.0, state.info["whole"]))
         for k in _EPISODE_KEYS:
             info[k] = jnp.where(done, finished[k], state.info[k])
         nxt = nxt.replace(info=info)

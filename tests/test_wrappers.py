@@ -6,6 +6,7 @@ from scipy import stats
 
 from mjx_isli.config import default_config
 from mjx_isli.env import make_env
+from mjx_isli.ppo.rollout import episode_stats
 from mjx_isli.wrappers import TrainingWrapper
 
 
@@ -74,6 +75,22 @@ def test_stagger_desynchronises_episode_ends():
         state = step(state, jnp.full((64, 2), 5, jnp.int32))
         ends.append(int(np.sum(np.asarray(state.done))))
     assert sum(ends) == 64 and max(ends) < 64  # every env ends once, not all on the same step
+    # the first episodes were cut short (whole only where the stagger drew step 0); the next ones are whole
+    np.testing.assert_array_equal(np.asarray(state.info["episode_whole"]), (steps == 0).astype(np.float32))
+    for _ in range(16):
+        state = step(state, jnp.full((64, 2), 5, jnp.int32))
+    np.testing.assert_array_equal(np.asarray(state.info["episode_whole"]), 1.0)
+
+
+def test_training_statistics_leave_out_cut_short_episodes():
+    """Three episodes end: a whole one identified (return 10), a whole one missed (return 4), and a
+    staggered first one (return -50) that does not count."""
+    done = jnp.array([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]])
+    whole = jnp.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    ret = jnp.array([[10.0, 0.0, 0.0], [0.0, 4.0, -50.0]])
+    ident = jnp.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    s = episode_stats(done, whole, ret, ident)
+    assert float(s["episodes"]) == 2 and float(s["episode_return"]) == 7.0 and float(s["accuracy"]) == 0.5
 
 
 def test_ppo_evaluation_ignores_the_training_stagger():

@@ -52,7 +52,7 @@ class CueEnv:
         t = jnp.zeros_like(cue)
         zeros = jnp.zeros(cue.shape, jnp.float32)
         info = {"cue": cue, "t": t, "rng": rng, "return": zeros, "episode_return": zeros,
-                "episode_identified": zeros, "truncation": zeros}
+                "episode_identified": zeros, "episode_whole": jnp.ones_like(zeros), "truncation": zeros}
         return State(pipeline_state=None, obs=self._obs(cue, t), reward=zeros, done=zeros, metrics={},
                      info=info)
 
@@ -74,6 +74,6 @@ class CueEnv:
         info = {"cue": cue, "t": t, "rng": rng, "return": jnp.where(done, 0.0, ret),
                 "episode_return": jnp.where(done, ret, info["episode_return"]),
                 "episode_identified": jnp.where(done, right.astype(jnp.float32), info["episode_identified"]),
-                "truncation": done_f}
+                "episode_whole": info["episode_whole"], "truncation": done_f}
         return State(pipeline_state=None, obs=self._obs(cue, t), reward=reward, done=done_f, metrics={},
                      info=info)

@@ -39,6 +39,7 @@ class Transition:
     done: jax.Array  # (T, B) float32, 1 where the episode ended after this step
     episode_return: jax.Array  # (T, B) float32, the finished episode's return, valid where done
     episode_identified: jax.Array  # (T, B) float32, 1 if the finished episode's belief was right
+    episode_whole: jax.Array  # (T, B) float32, 1 if the finished episode ran from step 0 (not staggered)
 
 
 def policy_step(network: ActorCritic, params: Any, carry: Any, obs: jax.Array, first: jax.Array,
@@ -72,18 +73,23 @@ def collect_rollout(env: Any, network: ActorCritic, params: Any, state: RolloutS
         tr = Transition(obs=obs, first=s.first, action=action, log_prob=log_prob, value=value,
                         reward=env_state.reward.astype(jnp.float32), done=done,
                         episode_return=info["episode_return"].astype(jnp.float32),
-                        episode_identified=info["episode_identified"].astype(jnp.float32))
+                        episode_identified=info["episode_identified"].astype(jnp.float32),
+                        episode_whole=info["episode_whole"].astype(jnp.float32))
         return RolloutState(env_state, carry, done > 0), tr
 
     return jax.lax.scan(one_step, state, jax.random.split(key, length))
 
 
-def episode_stats(done: jax.Array, episode_return: jax.Array, episode_identified: jax.Array) -> dict:
-    """Means over the episodes that finished in a rollout; (T, B) float32 each -> scalars.
+def episode_stats(done: jax.Array, episode_whole: jax.Array, episode_return: jax.Array,
+                  episode_identified: jax.Array) -> dict:
+    """Means over the whole episodes that finished in a rollout; (T, B) float32 each -> scalars.
 
-    ``episodes`` is their count; the means are 0 where none finished (check ``episodes``).
+    An env's staggered first episode (``episode_whole`` 0) is cut short, which biases its return and
+    identification low: it is left out. ``episodes`` is the count; the means are 0 where none finished
+    (check ``episodes``).
     """
-    n = done.sum()
+    counted = done * episode_whole
+    n = counted.sum()
     denom = jnp.maximum(n, 1.0)
-    return {"episodes": n, "episode_return": (done * episode_return).sum() / denom,
-            "accuracy": (done * episode_identified).sum() / denom}
+    return {"episodes": n, "episode_return": (counted * episode_return).sum() / denom,
+            "accuracy": (counted * episode_identified).sum() / denom}

@@ -149,7 +149,7 @@ def update_step(runner: RunnerState, env: Any, network: ActorCritic, optimizer: 
     train, metrics = jax.lax.scan(lambda s, k: update_epoch(s, batch, k, network, optimizer, cfg),
                                   runner.train, jax.random.split(k_epochs, cfg.update_epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
-    metrics.update(episode_stats(tr.done, tr.episode_return, tr.episode_identified))
+    metrics.update(episode_stats(tr.done, tr.episode_whole, tr.episode_return, tr.episode_identified))
     metrics["reward"] = tr.reward.mean()
     return RunnerState(train, rollout, key, runner.update + 1), metrics
 
