@@ -6,7 +6,7 @@ The working tree (models/ holds ~30 MB of checkpoints) plus the wheels of ../sha
 (35 MB, mujoco 27 MB of it) passes the device tool's 64 MiB carry limit. A wheel is a zip archive and
 pip reads any compression Python's zipfile reads; the members' bytes, and so RECORD's hashes, are
 unchanged. mujoco's wheel shrinks from 26.7 to 18.5 MB (measured here). Each wheel is rewritten
-atomically; one already in LZMA is left as it is.
+atomically (``mjx_isli.atomic``); one already in LZMA is left as it is.
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ from __future__ import annotations
 import glob
 import os
 import sys
-import tempfile
 import zipfile
+
+from mjx_isli.atomic import atomic_write
 
 
 def repack(path: str) -> bool:
@@ -23,16 +24,13 @@ def repack(path: str) -> bool:
     with zipfile.ZipFile(path) as src:
         if all(i.compress_type == zipfile.ZIP_LZMA for i in src.infolist()):
             return False
-        fd, tmp = tempfile.mkstemp(suffix=".whl", dir=os.path.dirname(os.path.abspath(path)))
-        os.close(fd)
-        try:
-            with zipfile.ZipFile(tmp, "w") as dst:
+
+        def write(f) -> None:
+            with zipfile.ZipFile(f, "w") as dst:
                 for info in src.infolist():
                     dst.writestr(info, src.read(info.filename), compress_type=zipfile.ZIP_LZMA)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+
+        atomic_write(path, write, binary=True)
     return True
 
 
