@@ -200,5 +200,5 @@ def summarise(result: dict, ctrl_dt: float) -> dict:
         "time_to_identification_median_s": float(median_all) * ctrl_dt if np.isfinite(median_all) else None,
         "final_distance_mean": float(np.mean(result["final_distance"])),
         "leader_mean_distance_last_half": float(np.mean(result["leader_mean_distance"])),
-        **({"misses": _misses(result, ctrl_dt)} if "choice" in result else {}),
+        "misses": _misses(result, ctrl_dt),
     }

@@ -49,7 +49,8 @@ def test_misses_tell_ties_from_locked_wrong_choices():
 
 def test_median_time_to_identification_counts_misses_as_never():
     """Three misses in five: the mean over identified episodes is 10 steps, but most are never found."""
-    base = {"return": np.zeros(5), "final_distance": np.zeros(5), "leader_mean_distance": np.zeros(5)}
+    base = {"return": np.zeros(5), "final_distance": np.zeros(5), "leader_mean_distance": np.zeros(5),
+            "counts": np.zeros((5, 3)), "choice": np.full(5, -1), "choice_since": np.zeros(5, int)}
     tti = np.array([10.0, 10.0, np.nan, np.nan, np.nan])
     s = summarise({**base, "identified": ~np.isnan(tti), "time_to_identification": tti}, 0.05)
     assert s["time_to_identification_s"] == pytest.approx(0.5)
