@@ -1,9 +1,27 @@
 import contextlib
+import importlib.util
 import io
 import os
+from pathlib import Path
+
+import pytest
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 # Brax prints one line per optional GPU backend it cannot import; keep test output readable.
 with contextlib.redirect_stdout(io.StringIO()):
     import brax.envs  # noqa: F401
+
+
+@pytest.fixture(scope="session")
+def repo_script():
+    """Import a script of the repository (eval/, train/; not package modules) by its relative path."""
+    root = Path(__file__).resolve().parents[1]
+
+    def load(relative: str):
+        spec = importlib.util.spec_from_file_location(Path(relative).stem, root / relative)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

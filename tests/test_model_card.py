@@ -1,19 +1,14 @@
 """eval/model_card.py and provenance.commit_with_sources: a card names a commit only where the sources
 prove it."""
 
-import importlib.util
 import subprocess
 from pathlib import Path
 
 from mjx_isli import provenance
 
-SPEC = importlib.util.spec_from_file_location(
-    "model_card", Path(__file__).resolve().parents[1] / "eval" / "model_card.py")
-model_card = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(model_card)
 
-
-def test_stale_git_metadata_names_the_commit_of_the_same_sources():
+def test_stale_git_metadata_names_the_commit_of_the_same_sources(repo_script):
+    model_card = repo_script("eval/model_card.py")
     stale = {"commit": "ef7f797", "dirty": True, "source_sha256": "ab" * 32}
     row = model_card._code_row(stale, "b820f25b756866788333b1973dd4c669fb08ee2b")
     assert "commit ef7f797 (with local changes)" in row and "the package sources of commit b820f25" in row
