@@ -149,11 +149,15 @@ def targets(oracle: dict) -> list[str]:
             "| target | measured | met |", "| --- | --- | --- |", *rows, ""]
 
 
+# (label, path parts) of the N = 6 point-mass S5 and feed-forward summaries the breakdown tables read:
+# greedy on 1,000 CPU episodes, sampled on 10,000
+_N6_LEARNED = tuple((f"{m}, {mode}", ("eval", "results", m, f)) for m in ("pointmass-n6", "pointmass-n6-ff")
+                    for mode, f in (("greedy", "summary_cpu1000.json"), ("sampled", "summary_sampled.json")))
+
+
 def return_terms() -> list[str]:
     """Where each N = 6 prober's return comes from: the mean return of each weighted Table I term."""
-    picks = [("oracle", ("eval", "baselines", "pointmass_oracle_n6.json")),
-             *((f"{m}, {mode}", ("eval", "results", m, f)) for m in ("pointmass-n6", "pointmass-n6-ff")
-               for mode, f in (("greedy", "summary_cpu1000.json"), ("sampled", "summary_sampled.json"))),
+    picks = [("oracle", ("eval", "baselines", "pointmass_oracle_n6.json")), *_N6_LEARNED,
              ("oracle", ("eval", "baselines", "mjx_oracle_n6.json")),
              *((f"mjx-n6, {mode}", ("eval", "results", "mjx-n6", f))
                for mode, f in (("greedy", "summary_random.json"), ("sampled", "summary_sampled.json")))]
@@ -177,8 +181,7 @@ def return_terms() -> list[str]:
 
 def misses() -> list[str]:
     """How each N = 6 point-mass prober's unidentified episodes end (summaries with a "misses" field)."""
-    picks = [*((f"{m}, {mode}", ("eval", "results", m, f)) for m in ("pointmass-n6", "pointmass-n6-ff")
-               for mode, f in (("greedy", "summary_cpu1000.json"), ("sampled", "summary_sampled.json"))),
+    picks = [*_N6_LEARNED,
              *((p, ("eval", "baselines", f"pointmass_{p}_n6.json"))
                for p in ("centre", "front-runner", "probe-in-turn", "random"))]
     rows = []
