@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 
+from mjx_isli.ppo.runner import lineage_env_steps
 from mjx_isli.provenance import commit_with_sources
 
 
@@ -31,6 +32,13 @@ def _code_row(code: dict, committed_in: str | None) -> str:
     same = f"; the package sources of commit {committed_in[:7]}" if proven else ""
     return (f"| code | git metadata: commit {commit}{changes}; package source SHA-256 "
             f"{code['source_sha256'][:16]}...{same} |")
+
+
+def _in_all(meta: dict) -> str:
+    """For a fine-tune whose source recorded its own sources' steps: every env step behind the parameters."""
+    if "steps_before" not in meta["init_from"]:
+        return ""
+    return f"; {lineage_env_steps(meta):,} env steps in all"
 
 
 def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
@@ -55,7 +63,8 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
         *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
-           f"{meta['init_from']['env_steps']:,} env steps) |"] if meta.get("init_from") else []),
+           f"{meta['init_from']['env_steps']:,} env steps{_in_all(meta)}) |"]
+          if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
         *([_code_row(c, commit_with_sources(c["source_sha256"]))] if (c := meta.get("code")) else []),
         f"| reproduce | `{command}` |",

@@ -12,6 +12,8 @@ import glob
 import json
 import os
 
+from mjx_isli.ppo.runner import lineage_env_steps
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_ROW = ("S5 + PPO, the paper (Bachoumas and Artemiadis 2025)", "point mass", 6, "RTX A5500", "0.957",
              "about 3000 (its units)", "0.97 (3000 / 3100)", "not reported", "not reported",
@@ -45,6 +47,8 @@ def _training(model: str) -> str:
     if source := meta.get("init_from"):  # fine-tuned: the steps before, of another model or its own past
         name = "its earlier version" if source["checkpoint"] == f"models/{model}" else source["checkpoint"]
         start = f" after {source['env_steps'] / 1e6:.1f} M of {name}"
+        if "steps_before" in source:  # recorded since the field exists: the whole chain of fine-tunes
+            start += f", {lineage_env_steps(meta) / 1e6:.1f} M in all"
     return f"{meta['env_steps'] / 1e6:.1f} M{wall}{start}"
 
 

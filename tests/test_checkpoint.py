@@ -14,7 +14,13 @@ from mjx_isli.ppo import checkpoint, cli
 from mjx_isli.ppo.config import preset
 from mjx_isli.ppo.cue_env import CueEnv
 from mjx_isli.ppo.prober import load_prober
-from mjx_isli.ppo.runner import init_from_checkpoint, restore_runner, run_meta, run_training
+from mjx_isli.ppo.runner import (
+    init_from_checkpoint,
+    lineage_env_steps,
+    restore_runner,
+    run_meta,
+    run_training,
+)
 from mjx_isli.ppo.train import make_train
 
 CFG = preset("smoke").with_overrides({"network.n_buckets": 16})  # 4 updates, 2 per host call
@@ -127,6 +133,11 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
     run_training(trainer, resumed_dir, meta, resume=str(tmp_path), max_seconds=0.0, progress=False)
     resumed = checkpoint.load_meta(resumed_dir)
     assert resumed["init_from"] == saved["init_from"]
+    steps = CFG.num_updates * CFG.steps_per_update
+    assert saved["init_from"]["steps_before"] == 0 and lineage_env_steps(saved) == saved["env_steps"] + steps
+    _, second = init_from_checkpoint(trainer, fresh, str(tmp_path), meta)  # a fine-tune of the fine-tune
+    assert second["steps_before"] == steps and lineage_env_steps({"env_steps": 5, "init_from": second}) == (
+        5 + saved["env_steps"] + steps)
     assert resumed["train_wall_s"] > saved["train_wall_s"] > 0  # the wall clock adds up over invocations
     with open(os.path.join(resumed_dir, "metrics.jsonl")) as f:
         assert json.loads(f.readline())["wall_s"] > saved["train_wall_s"]

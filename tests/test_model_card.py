@@ -41,3 +41,11 @@ def test_commit_with_sources_finds_where_the_sources_were_committed(tmp_path):
     assert provenance.commit_with_sources(provenance._sha256(files), tmp_path, "pkg") == later
     assert provenance.commit_with_sources("00" * 32, tmp_path, "pkg") is None
     assert provenance.commit_with_sources("00" * 32, tmp_path / "no-repo", "pkg") is None
+
+
+def test_a_chain_of_fine_tunes_is_counted_in_all_only_where_recorded(repo_script):
+    model_card = repo_script("eval/model_card.py")
+    recorded = {"env_steps": 300, "init_from": {"env_steps": 450, "steps_before": 100}}
+    assert model_card._in_all(recorded) == "; 850 env steps in all"
+    older = {"env_steps": 300, "init_from": {"env_steps": 450}}  # from before steps_before: unknown
+    assert model_card._in_all(older) == ""

@@ -59,7 +59,10 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
     """``runner`` with the network parameters of the checkpoint at ``path`` and a fresh optimiser state.
 
     Returns (runner, provenance) where provenance names the source (path, backend, env steps) for the
-    new run's metadata. ValueError naming the field if the checkpoint's spaces differ from this run's.
+    new run's metadata; its ``steps_before`` adds up the env steps of the source's own sources, so that a
+    chain of fine-tunes records every step that shaped the parameters (``lineage_env_steps``). A source
+    from before this field counts as trained from scratch. ValueError naming the field if the
+    checkpoint's spaces differ from this run's.
     """
     saved = checkpoint.load_meta(path)
     checkpoint.check_compatible({k: saved.get(k) for k in INIT_FIELDS},
@@ -67,8 +70,17 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
     params = checkpoint.restore_params(path, jax.device_get(runner.train.params))
     train = TrainState(params, trainer.optimizer.init(params))
     source = {"checkpoint": os.path.normpath(path), "backend": saved.get("backend"),
-              "env_steps": saved.get("env_steps"), "seed": saved.get("seed")}
+              "env_steps": saved.get("env_steps"), "seed": saved.get("seed"),
+              "steps_before": lineage_env_steps(saved) - int(saved.get("env_steps", 0))}
     return runner.replace(train=train), source
+
+
+def lineage_env_steps(meta: dict[str, Any]) -> int:
+    """Every env step behind a checkpoint's parameters: its own run's and, for a fine-tune, its source's
+    (``init_from``: the source's steps and the ``steps_before`` it recorded, absent in older metadata)."""
+    source = meta.get("init_from") or {}
+    before = int(source.get("env_steps", 0)) + int(source.get("steps_before", 0))
+    return int(meta.get("env_steps", 0)) + before
 
 
 def _jsonable(x: Any) -> Any:
