@@ -13,7 +13,7 @@ import json
 import os
 
 from mjx_isli.ppo.runner import lineage_env_steps
-from mjx_isli.provenance import commit_with_sources
+from mjx_isli.provenance import commit_with_checkpoint, commit_with_sources
 
 
 def _jsonl(path: str) -> list[dict]:
@@ -32,6 +32,16 @@ def _code_row(code: dict, committed_in: str | None) -> str:
     same = f"; the package sources of commit {committed_in[:7]}" if proven else ""
     return (f"| code | git metadata: commit {commit}{changes}; package source SHA-256 "
             f"{code['source_sha256'][:16]}...{same} |")
+
+
+def _source_row(meta: dict) -> str:
+    """Where a fine-tune started. A source overwritten in place (``models/X`` fine-tuned into itself) is
+    named by the commit that still holds it (``provenance.commit_with_checkpoint``)."""
+    source = meta["init_from"]
+    held = commit_with_checkpoint(source["checkpoint"], source["env_steps"])
+    where = f"; that version is in commit {held[:7]}" if held else ""
+    return (f"| fine-tuned from | {source['checkpoint']} ({source['backend']}, {source['env_steps']:,} "
+            f"env steps{_in_all(meta)}{where}) |")
 
 
 def _in_all(meta: dict) -> str:
@@ -62,9 +72,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| trained | {meta['env_steps']:,} env steps ({meta['update']} updates), seed {meta['seed']} |",
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
-        *([f"| fine-tuned from | {meta['init_from']['checkpoint']} ({meta['init_from']['backend']}, "
-           f"{meta['init_from']['env_steps']:,} env steps{_in_all(meta)}) |"]
-          if meta.get("init_from") else []),
+        *([_source_row(meta)] if meta.get("init_from") else []),
         f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
         *([_code_row(c, commit_with_sources(c["source_sha256"]))] if (c := meta.get("code")) else []),
         f"| reproduce | `{command}` |",

@@ -6,6 +6,7 @@ copy of the working tree. Recorded by ``isli bench`` (``git``) and in every chec
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -61,6 +62,22 @@ def _commit_with_sources(sha256: str, root: Path, package: str, depth: int) -> s
         elif found is not None:
             break
     return found
+
+
+def commit_with_checkpoint(checkpoint: str, env_steps: int, root: Path = ROOT,
+                           depth: int = 200) -> str | None:
+    """The newest commit (of the last ``depth`` that touch it) whose ``<checkpoint>/meta.json`` (a path
+    relative to the repository) records ``env_steps``: where a fine-tune overwrote its source in place,
+    the commit that holds the source. None if none matches or there is no git."""
+    meta = f"{checkpoint.rstrip('/')}/meta.json"
+    try:
+        for commit in _git(root, "log", f"-n{depth}", "--format=%H", "--", meta).decode().split():
+            saved = json.loads(_git(root, "show", f"{commit}:{meta}"))
+            if saved.get("env_steps") == env_steps:
+                return commit
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return None
+    return None
 
 
 def code_identity() -> dict[str, Any]:

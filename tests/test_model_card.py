@@ -1,6 +1,7 @@
 """eval/model_card.py and provenance.commit_with_sources: a card names a commit only where the sources
 prove it."""
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -49,3 +50,19 @@ def test_a_chain_of_fine_tunes_is_counted_in_all_only_where_recorded(repo_script
     assert model_card._in_all(recorded) == "; 850 env steps in all"
     older = {"env_steps": 300, "init_from": {"env_steps": 450}}  # from before steps_before: unknown
     assert model_card._in_all(older) == ""
+
+
+def test_a_source_overwritten_in_place_is_named_by_the_commit_that_holds_it(tmp_path):
+    subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
+    model = tmp_path / "models" / "m"
+    model.mkdir(parents=True)
+    (tmp_path / "pkg").mkdir()
+    held = {}
+    for steps in (100, 250):  # the model fine-tuned into itself: each version committed in turn
+        (model / "meta.json").write_text(json.dumps({"env_steps": steps}))
+        held[steps] = _commit(tmp_path, f"x = {steps}\n")
+    assert provenance.commit_with_checkpoint("models/m", 100, tmp_path) == held[100]
+    assert provenance.commit_with_checkpoint("models/m/", 250, tmp_path) == held[250]
+    assert provenance.commit_with_checkpoint("models/m", 7, tmp_path) is None
+    assert provenance.commit_with_checkpoint("models/other", 100, tmp_path) is None
+    assert provenance.commit_with_checkpoint("models/m", 100, tmp_path / "no-repo") is None
