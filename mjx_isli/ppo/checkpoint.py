@@ -10,6 +10,11 @@ Layout: ``DIR/ckpt_<update, 9 digits>/`` with
                   env's observation bounds and action space, package versions, and the leaf paths.
 Each checkpoint is written into a temporary folder beside it and moved into place with ``os.replace``,
 so a crash leaves either the old set of checkpoints or the new one, never a partial folder.
+
+Several processes (``jax.distributed``, one per host): every process calls ``save_checkpoint`` (the env
+state, split over all hosts' devices, is gathered to each host with ``process_allgather``), process 0
+alone writes, and all wait for it, so that a checkpoint is complete on the shared filesystem when any
+process goes on. Every process restores the same files.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import serialization
+from jax.experimental import multihost_utils
 
 PREFIX = "ckpt_"
 FORMAT = 1  # bump when the layout changes
@@ -48,7 +54,12 @@ def _is_key(x: Any) -> bool:
 
 
 def _to_numpy(x: Any) -> np.ndarray:
-    return np.asarray(jax.random.key_data(x) if _is_key(x) else x)
+    """A leaf on the host, whole: an array split over several processes' devices is gathered first
+    (a collective: every process must call this for the same leaves in the same order)."""
+    x = jax.random.key_data(x) if _is_key(x) else x
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        x = multihost_utils.process_allgather(x, tiled=True)
+    return np.asarray(x)
 
 
 def _fsync_file(path: str) -> None:
@@ -62,17 +73,28 @@ def save_checkpoint(directory: str, runner: Any, params: Any, meta: dict[str, An
     Saving an update that is already on disk is a no-op (the state is the same). Keeps the ``keep``
     newest checkpoints. Returns the checkpoint's path.
     """
-    os.makedirs(directory, exist_ok=True)
     final = os.path.join(directory, f"{PREFIX}{int(meta['update']):09d}")
-    if os.path.isdir(final):
-        return final
     flat, _ = jax.tree_util.tree_flatten_with_path(runner)
+    # several processes: each gathers (a collective) unless the checkpoint exists, which they all see
+    # alike (only this call writes it, and the barrier below ends each call); process 0 writes
+    if not os.path.isdir(final):
+        leaves = {jax.tree_util.keystr(path): _to_numpy(x) for path, x in flat}
+        if jax.process_index() == 0:
+            _write(directory, final, leaves, jax.device_get(params), meta, keep)
+    if jax.process_count() > 1:
+        multihost_utils.sync_global_devices(f"checkpoint {final}")
+    return final
+
+
+def _write(directory: str, final: str, leaves: dict[str, np.ndarray], params: Any, meta: dict[str, Any],
+           keep: int) -> None:
+    """The checkpoint folder ``final`` from host data: ``leaves`` by their key paths, in flattening order."""
+    os.makedirs(directory, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=".tmp_ckpt_", dir=directory)
     try:
         shards: list[dict[str, np.ndarray]] = [{}]
         size = 0
-        for i, (_, x) in enumerate(flat):
-            arr = _to_numpy(x)
+        for i, arr in enumerate(leaves.values()):
             if shards[-1] and size + arr.nbytes > SHARD_BYTES:
                 shards.append({})
                 size = 0
@@ -83,8 +105,8 @@ def save_checkpoint(directory: str, runner: Any, params: Any, meta: dict[str, An
             np.savez(path, **shard)
         params_path = os.path.join(tmp, "params.msgpack")
         with open(params_path, "wb") as f:
-            f.write(serialization.to_bytes(jax.device_get(params)))
-        meta = dict(meta, format=FORMAT, leaves=[jax.tree_util.keystr(p) for p, _ in flat])
+            f.write(serialization.to_bytes(params))
+        meta = dict(meta, format=FORMAT, leaves=list(leaves))
         meta_path = os.path.join(tmp, "meta.json")
         with open(meta_path, "w") as f:
             json.dump(meta, f, indent=1, sort_keys=True)
@@ -96,7 +118,6 @@ def save_checkpoint(directory: str, runner: Any, params: Any, meta: dict[str, An
         raise
     for old in list_checkpoints(directory)[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
-    return final
 
 
 def list_checkpoints(directory: str) -> list[str]:

@@ -2,7 +2,7 @@
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
                [--resume DIR | --init CKPT] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
-               [--max-minutes M] [--distributed]
+               [--max-minutes M] [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]]
 
 A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
 overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one;
@@ -58,7 +58,12 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first: one process per host, the envs split over "
-                        "every host's devices (eval/PERFORMANCE.md)")
+                        "every host's devices, process 0 writing (eval/PERFORMANCE.md); on SLURM, Open MPI "
+                        "or Cloud TPU the three flags below are detected, elsewhere give them")
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="with --distributed: process 0's address and a free port, the same for every process")
+    p.add_argument("--num-processes", type=int, default=None, help="with --distributed: how many processes")
+    p.add_argument("--process-id", type=int, default=None, help="with --distributed: this one's, 0 .. H-1")
     p.set_defaults(func=train_command)
     return p
 
@@ -109,10 +114,14 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
 
 
 def train_command(args: argparse.Namespace) -> int:
-    if args.distributed:  # before any other JAX call; coordinator and process ids from the environment
+    cluster = {"coordinator_address": args.coordinator, "num_processes": args.num_processes,
+               "process_id": args.process_id}
+    if not args.distributed and any(v is not None for v in cluster.values()):
+        raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+    if args.distributed:  # before any other JAX call; what is not given, jax detects from the cluster
         import jax
 
-        jax.distributed.initialize()
+        jax.distributed.initialize(**cluster)
     scenario, ppo, backend, seed = resolve_configs(args)
     env = make_env(scenario, backend=backend)
     trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))

@@ -83,6 +83,16 @@ def lineage_env_steps(meta: dict[str, Any]) -> int:
     return int(meta.get("env_steps", 0)) + before
 
 
+class _NoWriter:
+    """The TensorBoard writer of a process other than 0 under jax.distributed: it writes nothing."""
+
+    def add_scalar(self, *args: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def _jsonable(x: Any) -> Any:
     return json.loads(json.dumps(x))
 
@@ -129,13 +139,17 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         if init_from is not None:
             runner, source = init_from_checkpoint(trainer, runner, init_from, meta)
             meta = dict(meta, init_from=source)
+    # a restored state is on the host: placed as the trainer splits it (over every process's devices
+    # under jax.distributed, where each process holds the same checkpoint data)
+    runner = jax.device_put(runner, trainer.runner_sharding)
+    lead = jax.process_index() == 0  # under jax.distributed, process 0 alone logs
     eval_key = jax.random.fold_in(jax.random.PRNGKey(meta["seed"]), 0x5EED)  # never used by training
     spu = cfg.steps_per_update
     done = int(runner.update)
-    writer = SummaryWriter(os.path.join(out_dir, "tb"))
-    jsonl = open(os.path.join(out_dir, "metrics.jsonl"), "a")  # closed in the finally clause
+    writer = SummaryWriter(os.path.join(out_dir, "tb")) if lead else _NoWriter()
+    jsonl = open(os.path.join(out_dir, "metrics.jsonl") if lead else os.devnull, "a")  # closed in finally
     bar = tqdm.tqdm(total=cfg.num_updates * spu, initial=done * spu, unit="step", unit_scale=True,
-                    dynamic_ncols=True, disable=not progress)
+                    dynamic_ncols=True, disable=not (progress and lead))
     start = time.monotonic()
     call, last_call = 0, 0.0
     postfix: dict[str, str] = {}

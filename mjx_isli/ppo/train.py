@@ -209,6 +209,7 @@ class Trainer:
         # a prefix of the RunnerState: every rollout leaf has the env axis first
         runner_sharding = RunnerState(train=replicated, rollout=self._split, key=replicated,
                                       update=replicated)
+        self.runner_sharding = runner_sharding  # where a restored (host) RunnerState is placed
         self.init = jax.jit(self._init, out_shardings=runner_sharding)
         self.run = jax.jit(self._run, static_argnums=1, in_shardings=(runner_sharding,),
                            out_shardings=(runner_sharding, replicated))
