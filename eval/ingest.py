@@ -18,6 +18,8 @@ import subprocess
 import sys
 import tarfile
 
+from mjx_isli.atomic import atomic_write, write_json
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODEL_FILES = ("meta.json", "params.msgpack", "metrics.jsonl")
 
@@ -40,16 +42,13 @@ def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
                 continue
             data = tar.extractfile(member).read()
             if base in MODEL_FILES:
-                with open(os.path.join(model_dir, base), "wb") as f:
-                    f.write(data)
+                atomic_write(os.path.join(model_dir, base), lambda f, data=data: f.write(data), binary=True)
             elif base.startswith("summary_") and base.endswith(".json"):
                 s = json.loads(data)
                 s["checkpoint"] = f"models/{name}"
                 device = s.get("device", {}).get("device_kind", device)
                 path = os.path.join(results_dir, base)
-                with open(path, "w") as f:
-                    json.dump(s, f, indent=2)
-                    f.write("\n")
+                write_json(path, s)
                 summaries.append(path)
             elif base == "train.log":
                 log = data
@@ -57,8 +56,8 @@ def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
         log = re.sub(rb"/tmp/run_[A-Za-z0-9_]+", f"runs/{name}".encode(), log)
         first = io.BytesIO(log).readline().decode().split(",")[0].strip()
         device = device or first
-        with open(os.path.join(results_dir, f"train_{_slug(device) or 'gpu'}.log"), "wb") as f:
-            f.write(log)
+        atomic_write(os.path.join(results_dir, f"train_{_slug(device) or 'gpu'}.log"),
+                     lambda f: f.write(log), binary=True)
     return model_dir, results_dir, summaries, device
 
 

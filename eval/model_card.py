@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 
+from mjx_isli.atomic import atomic_write
 from mjx_isli.ppo.runner import lineage_env_steps
 from mjx_isli.provenance import commit_with_checkpoint, commit_with_sources
 
@@ -122,8 +123,7 @@ def main() -> None:
     ap.add_argument("--eval", nargs="*", default=[], help="summary.json files of `isli eval`")
     args = ap.parse_args()
     text = card(args.model_dir, args.hardware, args.command, args.eval)
-    with open(os.path.join(args.model_dir, "MODEL_CARD.md"), "w") as f:
-        f.write(text)
+    atomic_write(os.path.join(args.model_dir, "MODEL_CARD.md"), lambda f: f.write(text))
     print(text)
 
 

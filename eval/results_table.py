@@ -12,6 +12,7 @@ import glob
 import json
 import os
 
+from mjx_isli.atomic import atomic_write
 from mjx_isli.ppo.runner import lineage_env_steps
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -252,8 +253,7 @@ def main() -> None:
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
     lines += ["", *targets(oracle), *return_terms(), *misses()]
-    with open(os.path.join(ROOT, "eval", "RESULTS.md"), "w") as f:
-        f.write("\n".join(lines) + "\n")
+    atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print("\n".join(lines))
 
 

@@ -13,6 +13,7 @@ import sys
 
 import jax
 
+from mjx_isli.atomic import write_json
 from mjx_isli.config import from_dict
 from mjx_isli.env import make_env
 from mjx_isli.evaluate import evaluate
@@ -40,8 +41,7 @@ def main(run: str, episodes: int, out_path: str) -> None:
         out[name] = {k: summary[k] for k in FIELDS}
         out["device"] = summary["device"]
         print(name, json.dumps(out[name]), flush=True)
-    with open(out_path, "w") as f:
-        json.dump(out, f, indent=2)
+    write_json(out_path, out)
 
 
 if __name__ == "__main__":
