@@ -46,10 +46,9 @@ def _source_row(meta: dict) -> str:
 
 
 def _in_all(meta: dict) -> str:
-    """For a fine-tune whose source recorded its own sources' steps: every env step behind the parameters."""
-    if "steps_before" not in meta["init_from"]:
-        return ""
-    return f"; {lineage_env_steps(meta):,} env steps in all"
+    """For a fine-tune whose whole chain of sources is recorded: every env step behind the parameters."""
+    total = lineage_env_steps(meta)
+    return "" if total is None else f"; {total:,} env steps in all"
 
 
 def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:

@@ -48,8 +48,8 @@ def _training(model: str) -> str:
     if source := meta.get("init_from"):  # fine-tuned: the steps before, of another model or its own past
         name = "its earlier version" if source["checkpoint"] == f"models/{model}" else source["checkpoint"]
         start = f" after {source['env_steps'] / 1e6:.1f} M of {name}"
-        if "steps_before" in source:  # recorded since the field exists: the whole chain of fine-tunes
-            start += f", {lineage_env_steps(meta) / 1e6:.1f} M in all"
+        if (total := lineage_env_steps(meta)) is not None:  # the whole chain of fine-tunes is recorded
+            start += f", {total / 1e6:.1f} M in all"
     return f"{meta['env_steps'] / 1e6:.1f} M{wall}{start}"
 
 

@@ -3,6 +3,7 @@
 import argparse
 import json
 import os
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -138,6 +139,14 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
     _, second = init_from_checkpoint(trainer, fresh, str(tmp_path), meta)  # a fine-tune of the fine-tune
     assert second["steps_before"] == steps and lineage_env_steps({"env_steps": 5, "init_from": second}) == (
         5 + saved["env_steps"] + steps)
+    older = dict(saved, init_from={k: v for k, v in saved["init_from"].items() if k != "steps_before"})
+    assert lineage_env_steps(older) is None  # a record from before steps_before: the chain is not known
+    older_dir = str(tmp_path / "older")  # a copy of the checkpoint with that record
+    shutil.copytree(checkpoint.resolve_checkpoint(str(tmp_path)), older_dir)
+    with open(os.path.join(older_dir, "meta.json"), "w") as f:
+        json.dump(older, f)
+    _, after_older = init_from_checkpoint(trainer, fresh, older_dir, meta)
+    assert after_older["steps_before"] is None
     assert resumed["train_wall_s"] > saved["train_wall_s"] > 0  # the wall clock adds up over invocations
     with open(os.path.join(resumed_dir, "metrics.jsonl")) as f:
         assert json.loads(f.readline())["wall_s"] > saved["train_wall_s"]

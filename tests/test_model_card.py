@@ -50,6 +50,7 @@ def test_a_chain_of_fine_tunes_is_counted_in_all_only_where_recorded(repo_script
     assert model_card._in_all(recorded) == "; 850 env steps in all"
     older = {"env_steps": 300, "init_from": {"env_steps": 450}}  # from before steps_before: unknown
     assert model_card._in_all(older) == ""
+    assert model_card._in_all({"env_steps": 300, "init_from": {"env_steps": 450, "steps_before": None}}) == ""
 
 
 def test_a_source_overwritten_in_place_is_named_by_the_commit_that_holds_it(tmp_path):

@@ -60,27 +60,32 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
 
     Returns (runner, provenance) where provenance names the source (path, backend, env steps) for the
     new run's metadata; its ``steps_before`` adds up the env steps of the source's own sources, so that a
-    chain of fine-tunes records every step that shaped the parameters (``lineage_env_steps``). A source
-    from before this field counts as trained from scratch. ValueError naming the field if the
-    checkpoint's spaces differ from this run's.
+    chain of fine-tunes records every step that shaped the parameters (``lineage_env_steps``); None where
+    a link of the chain predates the field. ValueError naming the field if the checkpoint's spaces
+    differ from this run's.
     """
     saved = checkpoint.load_meta(path)
     checkpoint.check_compatible({k: saved.get(k) for k in INIT_FIELDS},
                                 {k: _jsonable(meta[k]) for k in INIT_FIELDS})
     params = checkpoint.restore_params(path, jax.device_get(runner.train.params))
     train = TrainState(params, trainer.optimizer.init(params))
+    total = lineage_env_steps(saved)
     source = {"checkpoint": os.path.normpath(path), "backend": saved.get("backend"),
               "env_steps": saved.get("env_steps"), "seed": saved.get("seed"),
-              "steps_before": lineage_env_steps(saved) - int(saved.get("env_steps", 0))}
+              "steps_before": None if total is None else total - saved["env_steps"]}
     return runner.replace(train=train), source
 
 
-def lineage_env_steps(meta: dict[str, Any]) -> int:
+def lineage_env_steps(meta: dict[str, Any]) -> int | None:
     """Every env step behind a checkpoint's parameters: its own run's and, for a fine-tune, its source's
-    (``init_from``: the source's steps and the ``steps_before`` it recorded, absent in older metadata)."""
-    source = meta.get("init_from") or {}
-    before = int(source.get("env_steps", 0)) + int(source.get("steps_before", 0))
-    return int(meta.get("env_steps", 0)) + before
+    (``init_from``: the source's steps and the ``steps_before`` it recorded). None where that is not
+    known: a fine-tune whose record predates ``steps_before``, or one further back in its chain."""
+    source = meta.get("init_from")
+    if not source:
+        return int(meta["env_steps"])
+    if source.get("steps_before") is None:
+        return None
+    return int(meta["env_steps"]) + int(source["env_steps"]) + int(source["steps_before"])
 
 
 class _NoWriter:
