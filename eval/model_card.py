@@ -35,6 +35,16 @@ def _code_row(code: dict, committed_in: str | None) -> str:
             f"{code['source_sha256'][:16]}...{same} |")
 
 
+def _updates(meta: dict) -> str:
+    """The updates done; where the wall-clock budget stopped the run first, of how many, since the
+    learning rate had not reached its end (lr_end) then."""
+    ppo = meta["ppo"]
+    planned = ppo["total_steps"] // (ppo["num_envs"] * ppo["rollout_length"])
+    if meta["update"] >= planned:
+        return f"{meta['update']} updates"
+    return f"{meta['update']} of {planned} updates: the time budget stopped it before the schedule's end"
+
+
 def _source_row(meta: dict) -> str:
     """Where a fine-tune started. A source overwritten in place (``models/X`` fine-tuned into itself) is
     named by the commit that still holds it (``provenance.commit_with_checkpoint``)."""
@@ -69,7 +79,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"embedding {net.get('embedding', 'grid')}, {meta['action_mode']} actions |",
         f"| PPO | {ppo['num_envs']} envs x {ppo['rollout_length']} steps, "
         f"lr {ppo['lr_start']} -> {ppo['lr_end']} over {ppo['total_steps']:,} steps |",
-        f"| trained | {meta['env_steps']:,} env steps ({meta['update']} updates), seed {meta['seed']} |",
+        f"| trained | {meta['env_steps']:,} env steps ({_updates(meta)}), seed {meta['seed']} |",
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
         *([_source_row(meta)] if meta.get("init_from") else []),

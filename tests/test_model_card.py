@@ -67,3 +67,10 @@ def test_a_source_overwritten_in_place_is_named_by_the_commit_that_holds_it(tmp_
     assert provenance.commit_with_checkpoint("models/m", 7, tmp_path) is None
     assert provenance.commit_with_checkpoint("models/other", 100, tmp_path) is None
     assert provenance.commit_with_checkpoint("models/m", 100, tmp_path / "no-repo") is None
+
+
+def test_a_run_stopped_by_its_time_budget_says_so(repo_script):
+    model_card = repo_script("eval/model_card.py")
+    ppo = {"total_steps": 1000, "num_envs": 10, "rollout_length": 10}  # 10 updates planned
+    assert model_card._updates({"update": 10, "ppo": ppo}) == "10 updates"
+    assert model_card._updates({"update": 6, "ppo": ppo}).startswith("6 of 10 updates: the time budget")
