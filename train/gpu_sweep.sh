@@ -12,6 +12,13 @@
 #        train/gpu_sweep.sh "$OUT" 4 6:0:mjx:models/pointmass-n6   (MJX, fine-tuned; tag n6_s0_mjx_init)
 #        INIT=models/pointmass-n6 ... 6:0:mjx                 (the same: INIT is the default for :mjx)
 #
+# Size STEPS to what MINUTES allows: the learning rate falls linearly over STEPS, and a run that MINUTES
+# stops first ends with it still high (its model card says "the time budget stopped it"). Rates measured
+# (point mass, fast preset, any N): about 1.2 M env steps/s on an H100, 1.4 M on an H200, after 45 to
+# 80 s of compile; MJX N = 6 about 120 K. E.g. 7.8 minutes on an H100: STEPS=450000000. A stage of
+# STEPS=150 M in 2.5 minutes on an H200 stopped at 92 M and scored 0.867 where its 0.8915 source had
+# finished its schedule (N = 20, not shipped).
+#
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
 # TRAIN_ARGS adds flags to every fresh `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"). RESUME=1
