@@ -37,12 +37,17 @@ def _code_row(code: dict, committed_in: str | None) -> str:
 
 def _updates(meta: dict) -> str:
     """The updates done; where the wall-clock budget stopped the run first, of how many, since the
-    learning rate had not reached its end (lr_end) then."""
+    learning rate had not reached its end (lr_end) then; where ``--fit-schedule`` ended the schedule
+    earlier than planned (``schedule_updates``), where."""
     ppo = meta["ppo"]
     planned = ppo["total_steps"] // (ppo["num_envs"] * ppo["rollout_length"])
-    if meta["update"] >= planned:
-        return f"{meta['update']} updates"
-    return f"{meta['update']} of {planned} updates: the time budget stopped it before the schedule's end"
+    horizon = meta.get("schedule_updates", planned)
+    fitted = (f"; the learning-rate schedule fitted to the time budget, its end at update {horizon} of "
+              f"the {planned} planned" if horizon < planned else "")
+    if meta["update"] >= horizon:
+        return f"{meta['update']} updates{fitted}"
+    return (f"{meta['update']} of {horizon} updates: the time budget stopped it before the schedule's end"
+            f"{fitted}")
 
 
 def _source_row(meta: dict) -> str:

@@ -420,7 +420,7 @@ def policy_costs(preset_name: str, batch: int, n: int = 6) -> dict[str, Any]:
                                     params, s, key)
     adv = jax.ShapeDtypeStruct((length, b), jnp.float32)
     train_state = jax.eval_shape(lambda p: TrainState(p, opt.init(p)), params)
-    update = jax.jit(lambda ts, mb: minibatch_update(ts, mb, net, opt, cfg))
+    update = jax.jit(lambda ts, mb: minibatch_update(ts, mb, net, opt, cfg, jnp.asarray(cfg.num_updates)))
     mb_cost, mb_compile_s = _compile(update, train_state, Batch(s.carry, transitions, adv, adv))
     mb_cost = _cost(mb_cost)
     samples = length * b

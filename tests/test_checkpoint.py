@@ -12,10 +12,12 @@ import pytest
 
 from mjx_isli.config import default_config
 from mjx_isli.ppo import checkpoint, cli
+from mjx_isli.ppo import runner as runner_module
 from mjx_isli.ppo.config import preset
 from mjx_isli.ppo.cue_env import CueEnv
 from mjx_isli.ppo.prober import load_prober
 from mjx_isli.ppo.runner import (
+    fitted_horizon,
     init_from_checkpoint,
     lineage_env_steps,
     restore_runner,
@@ -152,6 +154,37 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
         assert json.loads(f.readline())["wall_s"] > saved["train_wall_s"]
     with pytest.raises(ValueError, match="exclude each other"):
         run_training(trainer, str(tmp_path), meta, resume=full_dir, init_from=full_dir, progress=False)
+
+
+def test_fitted_horizon_is_where_the_time_budget_ends():
+    # 35 s hold three more calls of 10 s, of 2 updates each
+    assert fitted_horizon(done=4, updates_per_call=2, call_wall_s=10.0, remaining_s=35.0, num_updates=100) \
+        == 10
+    assert fitted_horizon(4, 2, 10.0, 1e9, 100) == 100  # the budget outlasts the planned updates
+    assert fitted_horizon(4, 2, 10.0, 5.0, 100) == 4  # no call fits: the schedule ends now
+    assert fitted_horizon(0, 2, 10.0, -3.0, 100) == 1  # past the budget; never a horizon of 0
+
+
+def test_fit_schedule_moves_the_horizon_and_records_it(tmp_path, monkeypatch):
+    env = CueEnv(length=6)
+    per_call = make_train(env, CFG.with_overrides({"updates_per_call": 1}), env.spec)  # 4 host calls
+    meta = run_meta(per_call, "cue", None, seed=3)
+    with pytest.raises(ValueError, match="--fit-schedule needs --max-minutes"):
+        run_training(per_call, str(tmp_path / "no_budget"), meta, progress=False, fit_schedule=True)
+    fits = []
+
+    def fake_fit(done, *args):  # the estimate is tested above; here the wiring, without timing
+        fits.append(done)
+        return 3
+
+    monkeypatch.setattr(runner_module, "fitted_horizon", fake_fit)
+    end = run_training(per_call, str(tmp_path), meta, max_seconds=1e6, progress=False, fit_schedule=True)
+    assert fits == [2, 3] and int(end.horizon) == 3 and int(end.update) == CFG.num_updates
+    assert checkpoint.load_meta(str(tmp_path))["schedule_updates"] == 3
+    with open(os.path.join(tmp_path, "metrics.jsonl")) as f:
+        assert len(f.readlines()) == 4
+    plain = run_training(per_call, str(tmp_path / "plain"), meta, max_seconds=1e6, progress=False)
+    assert int(plain.horizon) == CFG.num_updates and fits == [2, 3]  # no fitting without the flag
 
 
 def test_load_prober_acts_like_the_trained_policy(uninterrupted):

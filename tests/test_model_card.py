@@ -74,3 +74,6 @@ def test_a_run_stopped_by_its_time_budget_says_so(repo_script):
     ppo = {"total_steps": 1000, "num_envs": 10, "rollout_length": 10}  # 10 updates planned
     assert model_card._updates({"update": 10, "ppo": ppo}) == "10 updates"
     assert model_card._updates({"update": 6, "ppo": ppo}).startswith("6 of 10 updates: the time budget")
+    fitted = model_card._updates({"update": 7, "ppo": ppo, "schedule_updates": 7})  # --fit-schedule
+    assert fitted.startswith("7 updates; the learning-rate schedule fitted")
+    assert "its end at update 7 of the 10 planned" in fitted

@@ -5,6 +5,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 from mjx_isli.ppo import train as ppo_train
@@ -94,6 +95,21 @@ def test_update_step_changes_parameters_and_reports_episodes(setup):
     frac = (steps - 1) / (SMOKE.num_updates * steps - 1)
     expected = SMOKE.lr_start + frac * (SMOKE.lr_end - SMOKE.lr_start)
     np.testing.assert_allclose(metrics["learning_rate"][0], expected, rtol=1e-5)
+    # a horizon of one update (a schedule fitted to a time budget): lr_end already at its last step
+    _, fitted = trainer.run(runner.replace(horizon=jnp.asarray(1, jnp.int32)), 1)
+    np.testing.assert_allclose(fitted["learning_rate"][0], SMOKE.lr_end, rtol=1e-5)
+
+
+def test_learning_rate_is_optax_linear_schedule_over_the_horizon():
+    steps = SMOKE.update_epochs * SMOKE.num_minibatches
+    schedule = optax.linear_schedule(SMOKE.lr_start, SMOKE.lr_end, SMOKE.num_updates * steps - 1)
+    full = jnp.asarray(SMOKE.num_updates)
+    for g in (0, 1, steps, SMOKE.num_updates * steps - 1, SMOKE.num_updates * steps + 5):
+        np.testing.assert_allclose(ppo_train.learning_rate(SMOKE, jnp.asarray(g), full), schedule(g),
+                                   rtol=1e-6, err_msg=str(g))
+    half = ppo_train.learning_rate(SMOKE, jnp.asarray(steps - 1), jnp.asarray(2))  # 2 updates: half way
+    frac = (steps - 1) / (2 * steps - 1)
+    np.testing.assert_allclose(half, SMOKE.lr_start + frac * (SMOKE.lr_end - SMOKE.lr_start), rtol=1e-6)
 
 
 def test_presets_and_bad_values():

@@ -12,8 +12,10 @@
 #        train/gpu_sweep.sh "$OUT" 4 6:0:mjx:models/pointmass-n6   (MJX, fine-tuned; tag n6_s0_mjx_init)
 #        INIT=models/pointmass-n6 ... 6:0:mjx                 (the same: INIT is the default for :mjx)
 #
-# Size STEPS to what MINUTES allows: the learning rate falls linearly over STEPS, and a run that MINUTES
-# stops first ends with it still high (its model card says "the time budget stopped it"). Rates measured
+# FIT=1 fits each run's learning-rate schedule to MINUTES (`isli train --fit-schedule`): it ends where the
+# budget ends if that comes before STEPS. Without it, size STEPS to what MINUTES allows: the learning
+# rate falls linearly over STEPS, and a run that MINUTES stops first ends with it still high (its model
+# card says "the time budget stopped it"). Rates measured
 # (point mass, fast preset, any N): about 1.2 M env steps/s on an H100, 1.4 M on an H200, after 45 to
 # 80 s of compile; MJX N = 6 about 120 K. E.g. 7.8 minutes on an H100: STEPS=450000000. A stage of
 # STEPS=150 M in 2.5 minutes on an H200 stopped at 92 M and scored 0.867 where its 0.8915 source had
@@ -43,6 +45,7 @@ for spec in "$@"; do
   backend=pointmass; [[ $kind == mjx ]] && backend=mjx
   init=(); [[ -n $from ]] && init=(--init "$from")
   args=(--preset "${PRESET:-fast}" ${TRAIN_ARGS:-})
+  fit=(); [[ -n ${FIT:-} ]] && fit=(--fit-schedule)
   keep=/tmp/keep_$tag run=/tmp/run_$tag
   rm -rf "$keep" && mkdir -p "$keep"
   if [[ -n ${RESUME:-} ]]; then  # continue INIT's run (its stored configs) in place, or a copy's
@@ -55,7 +58,7 @@ for spec in "$@"; do
   fi
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
   python3 -m mjx_isli.cli train --backend "$backend" --n "$n" --seed "$seed" \
-    "${ff[@]}" "${init[@]}" "${args[@]}" \
+    "${ff[@]}" "${init[@]}" "${args[@]}" "${fit[@]}" \
     --steps "${STEPS:-500000000}" --max-minutes "$minutes" --out "$run" --no-progress 2>&1 \
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)

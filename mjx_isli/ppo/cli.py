@@ -2,7 +2,8 @@
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
                [--resume DIR | --init CKPT] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
-               [--max-minutes M] [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]]
+               [--max-minutes M [--fit-schedule]]
+               [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]]
 
 A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
 overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one;
@@ -12,6 +13,8 @@ overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for
 would change that configuration are refused (ValueError naming the field). ``--out`` may equal DIR.
 ``--init CKPT`` starts a fresh run from the network parameters of a checkpoint (fine-tuning: e.g. the
 point-mass prober on the MJX backend), with a fresh optimiser; the swarm size and spaces must match.
+``--max-minutes M`` stops (with a checkpoint) before a host call would pass M minutes; the learning rate
+then falls over --steps and is not at its end yet unless ``--fit-schedule`` fits the schedule to M.
 
 ``add_train_parser(subparsers)`` registers the subcommand on the project's argparse; ``python -m
 mjx_isli.ppo.cli train ...`` runs it stand-alone.
@@ -55,6 +58,9 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="override a PPO field of a fresh run, e.g. --ppo update_epochs=2")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget of this invocation; checkpoints and stops before passing it")
+    p.add_argument("--fit-schedule", action="store_true",
+                   help="with --max-minutes: the learning rate reaches lr_end when the budget ends (as "
+                        "estimated from the host calls' wall clock), not at --steps, if it ends first")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first: one process per host, the envs split over "
@@ -128,7 +134,7 @@ def train_command(args: argparse.Namespace) -> int:
     meta = run_meta(trainer, backend, scenario.to_dict(), seed)
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,
-                          progress=not args.no_progress, init_from=args.init)
+                          progress=not args.no_progress, init_from=args.init, fit_schedule=args.fit_schedule)
     print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
     return 0
 

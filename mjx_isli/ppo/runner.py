@@ -18,6 +18,7 @@ from typing import Any
 import jax
 import numpy as np
 import tqdm
+from jax.experimental import multihost_utils
 from tensorboardX import SummaryWriter
 
 from mjx_isli.ppo import checkpoint
@@ -88,6 +89,23 @@ def lineage_env_steps(meta: dict[str, Any]) -> int | None:
     return int(meta["env_steps"]) + int(source["env_steps"]) + int(source["steps_before"])
 
 
+def fitted_horizon(done: int, updates_per_call: int, call_wall_s: float, remaining_s: float,
+                   num_updates: int) -> int:
+    """The update at which the time budget will end: ``done`` plus the host calls of
+    ``updates_per_call`` that ``remaining_s`` holds at ``call_wall_s`` each (a call and the logging,
+    evaluation and checkpoints between calls), within [max(done, 1), ``num_updates``]."""
+    calls = int(max(remaining_s, 0.0) // call_wall_s) if call_wall_s > 0 else 0
+    return min(max(done + calls * updates_per_call, done, 1), num_updates)
+
+
+def _agreed(stop: bool, horizon: int) -> tuple[bool, int]:
+    """Process 0's decisions under jax.distributed, where each process has its own clock."""
+    if jax.process_count() == 1:
+        return stop, horizon
+    stop_0, horizon_0 = multihost_utils.broadcast_one_to_all(np.asarray([int(stop), horizon], np.int32))
+    return bool(stop_0), int(horizon_0)
+
+
 class _NoWriter:
     """The TensorBoard writer of a process other than 0 under jax.distributed: it writes nothing."""
 
@@ -112,7 +130,7 @@ def _log(writer: SummaryWriter, prefix: str, metrics: dict[str, np.ndarray], fir
 
 def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: str | None = None,
                  max_seconds: float | None = None, progress: bool = True,
-                 init_from: str | None = None) -> RunnerState:
+                 init_from: str | None = None, fit_schedule: bool = False) -> RunnerState:
     """Train until ``cfg.num_updates`` updates are done or ``max_seconds`` of wall clock would be passed.
 
     Args:
@@ -126,10 +144,17 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
       init_from: a checkpoint whose network parameters a fresh run starts from (fine-tuning, e.g. a
         point-mass prober on the MJX backend); the optimiser and everything else start fresh, and the
         checkpoints' metadata record the source under ``init_from``.
+      fit_schedule: with ``max_seconds``, end the learning-rate schedule (lr_end) when the budget ends
+        rather than at ``cfg.num_updates``, if that comes first: from the third host call on, the
+        horizon is refitted to the calls that the remaining time holds at the mean wall clock of the
+        calls so far after the first (``fitted_horizon``; the first compiles). Metadata records the
+        horizon as ``schedule_updates``.
     Returns the final RunnerState.
     """
     if resume is not None and init_from is not None:
         raise ValueError("--resume and --init exclude each other: a resumed run already has its parameters")
+    if fit_schedule and max_seconds is None:
+        raise ValueError("--fit-schedule needs --max-minutes: it fits the learning-rate schedule to it")
     cfg = trainer.cfg
     os.makedirs(out_dir, exist_ok=True)
     before = 0.0  # s of training wall clock in earlier invocations of this run
@@ -157,6 +182,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                     dynamic_ncols=True, disable=not (progress and lead))
     start = time.monotonic()
     call, last_call = 0, 0.0
+    first_call_end = 0.0  # wall clock when the first (compiling) call ended
     postfix: dict[str, str] = {}
 
     code = code_identity()
@@ -165,18 +191,32 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         checkpoint.save_checkpoint(out_dir, runner, runner.train.params,
                                    dict(meta, update=done, env_steps=done * spu,
                                         train_wall_s=before + time.monotonic() - start,
+                                        schedule_updates=int(runner.horizon),
                                         versions=checkpoint.package_versions(), code=code))
 
     try:
         while done < cfg.num_updates:
-            if call and max_seconds is not None and time.monotonic() - start + last_call > max_seconds:
+            elapsed = time.monotonic() - start
+            stop = bool(call and max_seconds is not None and elapsed + last_call > max_seconds)
+            horizon = int(runner.horizon)
+            if fit_schedule and call >= 2:
+                per_call = (time.monotonic() - first_call_end) / (call - 1)
+                horizon = fitted_horizon(done, cfg.updates_per_call, per_call, max_seconds - elapsed,
+                                         cfg.num_updates)
+            stop, horizon = _agreed(stop, horizon)  # several processes: process 0's clock decides for all
+            if stop:
                 break
+            if horizon != int(runner.horizon):
+                fitted = jax.device_put(np.int32(horizon), trainer.runner_sharding.horizon)
+                runner = runner.replace(horizon=fitted)
             t0 = time.monotonic()
             runner, metrics = trainer.run(runner, min(cfg.updates_per_call, cfg.num_updates - done))
             metrics = jax.device_get(metrics)
             last_call = time.monotonic() - t0
             _log(writer, "train", metrics, done * spu, spu)
             done, call = int(runner.update), call + 1
+            if call == 1:
+                first_call_end = time.monotonic()
             writer.add_scalar("perf/steps_per_second", len(metrics["loss"]) * spu / last_call, done * spu)
             finished = metrics["episodes"] > 0
             if finished.any():

@@ -71,7 +71,7 @@ def env_spec(env: Any, scenario: Any) -> EnvSpec:
 @struct.dataclass
 class TrainState:
     params: Any  # network parameters
-    opt_state: Any  # optax state (its step count drives the learning-rate schedule)
+    opt_state: Any  # optax state (Adam's step count drives the learning-rate schedule)
 
 
 @struct.dataclass
@@ -82,25 +82,36 @@ class RunnerState:
     rollout: RolloutState
     key: jax.Array  # (2,) uint32 PRNG key of the next update
     update: jax.Array  # () int32, PPO updates done
+    horizon: jax.Array  # () int32, the update at which the learning rate reaches lr_end: the run's
+    # num_updates, or fewer where the host fits the schedule to a time budget (runner.fitted_horizon)
 
 
-def make_lr_schedule(cfg: PPOConfig) -> optax.Schedule:
-    """Linear lr_start -> lr_end over all gradient steps of the run (paper: 5e-4 -> 5e-6)."""
-    steps = cfg.num_updates * cfg.update_epochs * cfg.num_minibatches
-    return optax.linear_schedule(cfg.lr_start, cfg.lr_end, max(steps - 1, 1))
+def learning_rate(cfg: PPOConfig, step: jax.Array, horizon: jax.Array) -> jax.Array:
+    """The step size of gradient step ``step``: linear lr_start -> lr_end over the gradient steps of
+    ``horizon`` updates (paper: 5e-4 -> 5e-6 over the run), lr_end after. ``horizon`` is the run's
+    ``num_updates`` unless a time budget fitted it (``RunnerState.horizon``); the formula is
+    ``optax.linear_schedule``'s, so that with the full horizon the steps are the same."""
+    transition = jnp.maximum(horizon * (cfg.update_epochs * cfg.num_minibatches) - 1, 1)
+    frac = 1 - jnp.clip(step, 0, transition) / transition
+    return (cfg.lr_start - cfg.lr_end) * frac + cfg.lr_end
 
 
 def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
-    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
-                       optax.adam(make_lr_schedule(cfg), eps=cfg.adam_eps))
+    """Gradient clipping and Adam's direction; ``minibatch_update`` scales it by ``learning_rate`` (Adam
+    = this then -lr), the step count being Adam's own."""
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam(eps=cfg.adam_eps))
 
 
 def minibatch_update(state: TrainState, batch: Batch, network: ActorCritic,
-                     optimizer: optax.GradientTransformation, cfg: PPOConfig) -> tuple[TrainState, dict]:
-    """One gradient step on ``batch`` (T, b envs). Returns the new state and () float32 metrics."""
+                     optimizer: optax.GradientTransformation, cfg: PPOConfig,
+                     horizon: jax.Array) -> tuple[TrainState, dict]:
+    """One gradient step on ``batch`` (T, b envs), its size ``learning_rate`` at Adam's step count.
+    Returns the new state and () float32 metrics."""
     grads, metrics = jax.grad(functools.partial(ppo_loss, network=network, batch=batch, cfg=cfg),
                               has_aux=True)(state.params)
-    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+    lr = learning_rate(cfg, optax.tree_utils.tree_get(state.opt_state, "count"), horizon)
+    direction, opt_state = optimizer.update(grads, state.opt_state, state.params)
+    updates = jax.tree.map(lambda u: u * -lr, direction)
     metrics["grad_norm"] = optax.global_norm(grads)
     return TrainState(optax.apply_updates(state.params, updates), opt_state), metrics
 
@@ -127,10 +138,11 @@ def split_minibatches(batch: Batch, key: jax.Array, num_minibatches: int) -> Bat
 
 
 def update_epoch(state: TrainState, batch: Batch, key: jax.Array, network: ActorCritic,
-                 optimizer: optax.GradientTransformation, cfg: PPOConfig) -> tuple[TrainState, dict]:
+                 optimizer: optax.GradientTransformation, cfg: PPOConfig,
+                 horizon: jax.Array) -> tuple[TrainState, dict]:
     """One shuffled pass over the rollout's minibatches. Returns the state and minibatch-mean metrics."""
     minibatches = split_minibatches(batch, key, cfg.num_minibatches)
-    state, metrics = jax.lax.scan(lambda s, mb: minibatch_update(s, mb, network, optimizer, cfg),
+    state, metrics = jax.lax.scan(lambda s, mb: minibatch_update(s, mb, network, optimizer, cfg, horizon),
                                   state, minibatches)
     return state, jax.tree.map(jnp.mean, metrics)
 
@@ -146,12 +158,14 @@ def update_step(runner: RunnerState, env: Any, network: ActorCritic, optimizer: 
     advantages, targets = compute_gae(tr.reward * cfg.reward_scaling, tr.value, tr.done, last_value,
                                       cfg.gamma, cfg.gae_lambda)
     batch = Batch(start.carry, tr, advantages, targets)
-    train, metrics = jax.lax.scan(lambda s, k: update_epoch(s, batch, k, network, optimizer, cfg),
-                                  runner.train, jax.random.split(k_epochs, cfg.update_epochs))
+    epoch = functools.partial(update_epoch, batch=batch, network=network, optimizer=optimizer, cfg=cfg,
+                              horizon=runner.horizon)
+    train, metrics = jax.lax.scan(lambda s, k: epoch(s, key=k), runner.train,
+                                  jax.random.split(k_epochs, cfg.update_epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics.update(episode_stats(tr.done, tr.episode_whole, tr.episode_return, tr.episode_identified))
     metrics["reward"] = tr.reward.mean()
-    return RunnerState(train, rollout, key, runner.update + 1), metrics
+    return runner.replace(train=train, rollout=rollout, key=key, update=runner.update + 1), metrics
 
 
 def evaluate(env: Any, network: ActorCritic, params: Any, key: jax.Array, n_envs: int,
@@ -199,7 +213,6 @@ class Trainer:
         self.network = make_network(cfg.network, spec.obs_low, spec.obs_high, spec.action_mode,
                                     spec.action_bins)
         self.optimizer = make_optimizer(cfg)
-        self.lr_schedule = make_lr_schedule(cfg)
         self.mesh = Mesh(np.asarray(jax.devices()), (ENV_AXIS,))
         if cfg.num_envs % self.mesh.size:
             raise ValueError(f"ppo.num_envs={cfg.num_envs} is invalid on {self.mesh.size} devices: must be "
@@ -208,7 +221,7 @@ class Trainer:
         replicated = NamedSharding(self.mesh, PartitionSpec())
         # a prefix of the RunnerState: every rollout leaf has the env axis first
         runner_sharding = RunnerState(train=replicated, rollout=self._split, key=replicated,
-                                      update=replicated)
+                                      update=replicated, horizon=replicated)
         self.runner_sharding = runner_sharding  # where a restored (host) RunnerState is placed
         self.init = jax.jit(self._init, out_shardings=runner_sharding)
         self.run = jax.jit(self._run, static_argnums=1, in_shardings=(runner_sharding,),
@@ -222,14 +235,14 @@ class Trainer:
         rollout = RolloutState(self.env.reset(jax.random.split(k_env, n)), initial_carry(self.cfg.network, n),
                                jnp.ones((n,), bool))
         return RunnerState(TrainState(params, self.optimizer.init(params)), rollout, k_run,
-                           jnp.zeros((), jnp.int32))
+                           jnp.zeros((), jnp.int32), jnp.asarray(self.cfg.num_updates, jnp.int32))
 
     def _run(self, runner: RunnerState, n_updates: int) -> tuple[RunnerState, dict]:
         def body(r, _):
             r, metrics = update_step(r, self.env, self.network, self.optimizer, self.cfg)
             # the step size of this update's last gradient step
-            metrics["learning_rate"] = self.lr_schedule(r.update * self.cfg.update_epochs
-                                                        * self.cfg.num_minibatches - 1)
+            metrics["learning_rate"] = learning_rate(
+                self.cfg, r.update * self.cfg.update_epochs * self.cfg.num_minibatches - 1, r.horizon)
             return r, metrics
 
         return jax.lax.scan(body, runner, None, length=n_updates)
