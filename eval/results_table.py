@@ -214,6 +214,32 @@ def misses() -> list[str]:
             "agent | wrong choice since |", "|" + " --- |" * 7, *rows, ""]
 
 
+def memory() -> list[str]:
+    """The S5 probers evaluated as trained and with their memory cleared every step
+    (eval/memory_ablation.py, eval/ablations/memory_*.json)."""
+    rows = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "ablations", "memory_*.json"))):
+        with open(path) as f:
+            d = json.load(f)
+        for key, label in (("as_trained", "as trained"), ("memory_cleared", "memory cleared every step")):
+            s = d[key]
+            lo, hi = s["accuracy_ci95"]
+            m = s["misses"]
+            rows.append(f"| {os.path.basename(d['checkpoint'].rstrip('/'))}, {label} | {d['episodes']:,} | "
+                        f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}] | {s['return_mean']:.0f} | "
+                        f"{s['time_to_identification_s']:.1f} s | {m['count']:,} | "
+                        f"{m['locked_on_one_follower']:,} |")
+    if not rows:
+        return []
+    return ["## Does the S5 prober use its memory? (point mass, N = 6)", "",
+            "Each S5 prober as trained, and with its S5 state cleared before every step, so that each action "
+            "sees only the current observation (positions, no velocities, no interaction history). Same "
+            "episodes (seed 0), greedy actions, on the CPU: `python eval/memory_ablation.py models/NAME "
+            "EPISODES eval/ablations/memory_NAME.json`.", "",
+            "| prober | episodes | accuracy [95% CI] | return | time to identification | misses | wrong, "
+            "locked on one follower |", "|" + " --- |" * 7, *rows, ""]
+
+
 def main() -> None:
     oracle = _oracle_returns()
     rows = []
@@ -252,7 +278,7 @@ def main() -> None:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
-    lines += ["", *targets(oracle), *return_terms(), *misses()]
+    lines += ["", *targets(oracle), *return_terms(), *misses(), *memory()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print("\n".join(lines))
 
