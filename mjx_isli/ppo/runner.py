@@ -183,6 +183,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     start = time.monotonic()
     call, last_call = 0, 0.0
     first_call_end = 0.0  # wall clock when the first (compiling) call ended
+    horizon = int(runner.horizon)  # the host's copy of where the learning-rate schedule ends
     postfix: dict[str, str] = {}
 
     code = code_identity()
@@ -191,24 +192,26 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         checkpoint.save_checkpoint(out_dir, runner, runner.train.params,
                                    dict(meta, update=done, env_steps=done * spu,
                                         train_wall_s=before + time.monotonic() - start,
-                                        schedule_updates=int(runner.horizon),
+                                        schedule_updates=horizon,
                                         versions=checkpoint.package_versions(), code=code))
 
     try:
         while done < cfg.num_updates:
             elapsed = time.monotonic() - start
             stop = bool(call and max_seconds is not None and elapsed + last_call > max_seconds)
-            horizon = int(runner.horizon)
+            fitted = horizon
             if fit_schedule and call >= 2:
                 per_call = (time.monotonic() - first_call_end) / (call - 1)
-                horizon = fitted_horizon(done, cfg.updates_per_call, per_call, max_seconds - elapsed,
-                                         cfg.num_updates)
-            stop, horizon = _agreed(stop, horizon)  # several processes: process 0's clock decides for all
+                fitted = fitted_horizon(done, cfg.updates_per_call, per_call, max_seconds - elapsed,
+                                        cfg.num_updates)
+            if max_seconds is not None:  # several processes: process 0's clock decides for all
+                stop, fitted = _agreed(stop, fitted)
             if stop:
                 break
-            if horizon != int(runner.horizon):
-                fitted = jax.device_put(np.int32(horizon), trainer.runner_sharding.horizon)
-                runner = runner.replace(horizon=fitted)
+            if fitted != horizon:
+                horizon = fitted
+                placed = jax.device_put(np.int32(horizon), trainer.runner_sharding.horizon)
+                runner = runner.replace(horizon=placed)
             t0 = time.monotonic()
             runner, metrics = trainer.run(runner, min(cfg.updates_per_call, cfg.num_updates - done))
             metrics = jax.device_get(metrics)

@@ -158,10 +158,9 @@ def update_step(runner: RunnerState, env: Any, network: ActorCritic, optimizer: 
     advantages, targets = compute_gae(tr.reward * cfg.reward_scaling, tr.value, tr.done, last_value,
                                       cfg.gamma, cfg.gae_lambda)
     batch = Batch(start.carry, tr, advantages, targets)
-    epoch = functools.partial(update_epoch, batch=batch, network=network, optimizer=optimizer, cfg=cfg,
-                              horizon=runner.horizon)
-    train, metrics = jax.lax.scan(lambda s, k: epoch(s, key=k), runner.train,
-                                  jax.random.split(k_epochs, cfg.update_epochs))
+    horizon = runner.horizon
+    train, metrics = jax.lax.scan(lambda s, k: update_epoch(s, batch, k, network, optimizer, cfg, horizon),
+                                  runner.train, jax.random.split(k_epochs, cfg.update_epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics.update(episode_stats(tr.done, tr.episode_whole, tr.episode_return, tr.episode_identified))
     metrics["reward"] = tr.reward.mean()
