@@ -31,12 +31,12 @@ from mjx_isli.policies import Prober
 @struct.dataclass
 class Accumulators:
     ret: jax.Array  # (B,) float32, undiscounted return so far
-    last_miss: jax.Array  # (B,) int32, last step at which the leader was not identified (-1: none yet)
     dist_sum: jax.Array  # (B, N) float32, sum over the second half of the episode of ||p_p - p_i||, m
     leader_dist_sum: jax.Array  # (B,) float32, the same for the leader, m
     term_ret: dict  # name -> (B,) float32, the return of each weighted Table I term (they sum to ret)
     choice: jax.Array  # (B,) int32, the agent the belief points at now (prober.choice; -1 on a tie)
-    choice_since: jax.Array  # (B,) int32, the first step of the current choice's unbroken run
+    choice_since: jax.Array  # (B,) int32, the first step of the current choice's unbroken run (steps
+    # count from 1 after the first env step); where the choice is the leader, the time to identification
 
 
 @struct.dataclass
@@ -52,8 +52,8 @@ def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int) -> Carr
     k_reset, k_run = jax.random.split(key)
     state = jax.vmap(env.reset)(jax.random.split(k_reset, n_episodes))
     n = env.n_agents
-    acc = Accumulators(ret=jnp.zeros(n_episodes), last_miss=jnp.full(n_episodes, -1, jnp.int32),
-                       dist_sum=jnp.zeros((n_episodes, n)), leader_dist_sum=jnp.zeros(n_episodes),
+    acc = Accumulators(ret=jnp.zeros(n_episodes), dist_sum=jnp.zeros((n_episodes, n)),
+                       leader_dist_sum=jnp.zeros(n_episodes),
                        term_ret={k: jnp.zeros(n_episodes) for k in rewards.weights(env.cfg.reward)},
                        choice=jnp.full(n_episodes, -1, jnp.int32),
                        choice_since=jnp.zeros(n_episodes, jnp.int32))
@@ -68,13 +68,11 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
     es = state.pipeline_state
     n, length = env.n_agents, env.cfg.episode.length
     choice = prober_lib.choice(es.counts)
-    ok = choice == es.leader  # prober.identified
     late = (es.step > length - length // 2)[:, None]  # the last 50% of the episode (paper Fig. 4)
     dist = jnp.linalg.norm(es.positions[:, :n] - es.positions[:, n:], axis=-1)
     leader_dist = jnp.take_along_axis(dist, es.leader[:, None], axis=1)[:, 0]
     w = rewards.weights(env.cfg.reward)
     acc = Accumulators(ret=c.acc.ret + state.reward,
-                       last_miss=jnp.where(ok, c.acc.last_miss, es.step),
                        dist_sum=c.acc.dist_sum + jnp.where(late, dist, 0.0),
                        leader_dist_sum=c.acc.leader_dist_sum + jnp.where(late[:, 0], leader_dist, 0.0),
                        term_ret={k: c.acc.term_ret[k] + w[k] * state.metrics[f"r_{k}"] for k in w},
@@ -128,12 +126,11 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
         es = c.state.pipeline_state
         half = length // 2
         ok = host(prober_lib.identified(es.counts, es.leader))
-        tti = host(c.acc.last_miss, np.float64) + 1.0
         out = {
             "identified": ok,
             "return": host(c.acc.ret, np.float64),
             **{f"return_{k}": host(v, np.float64) for k, v in c.acc.term_ret.items()},
-            "time_to_identification": np.where(ok, tti, np.nan),
+            "time_to_identification": np.where(ok, host(c.acc.choice_since, np.float64), np.nan),
             "final_distance": host(c.state.metrics["prober_leader_distance"], np.float64),
             "leader_mean_distance": host(c.acc.leader_dist_sum, np.float64) / half,
             "agent_mean_distance": host(c.acc.dist_sum, np.float64) / half,

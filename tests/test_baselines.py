@@ -20,17 +20,25 @@ def test_unknown_policy_lists_valid_ones(env):
 
 
 def test_oracle_identifies_the_leader(env):
-    result = make_runner(env, make_baseline("oracle", env.cfg))(jax.random.PRNGKey(0), 64)
+    result = make_runner(env, make_baseline("oracle", env.cfg), record_belief=True)(jax.random.PRNGKey(0), 64)
     s = summarise(result, env.cfg.episode.ctrl_dt)
     assert s["accuracy"] >= 0.95 and s["leader_mean_distance_last_half"] < 0.25
     # the weighted Table I terms add up to the return, episode by episode
     terms = sum(result[f"return_{k}"] for k in ("belief", "alignment", "distance", "smoothness"))
     np.testing.assert_allclose(terms, result["return"], rtol=1e-4, atol=1e-2)
     assert s["return_by_term"]["belief"] > 0 > s["return_by_term"]["distance"]
-    # where the final choice is the leader, it has held since the time to identification
+    # where the final choice is the leader, it has held since the time to identification: recomputed
+    # here from the recorded belief (T, B, N), whose row t is step t + 1 (a tie for the maximum is a miss)
     ok = result["identified"]
     np.testing.assert_array_equal(result["choice"][ok], result["leader"][ok])
-    np.testing.assert_array_equal(result["choice_since"][ok], result["time_to_identification"][ok])
+    belief = result["belief"]
+    top = belief.max(axis=-1)
+    on_leader = (np.take_along_axis(belief, result["leader"][None, :, None], axis=-1)[..., 0] == top) \
+        & ((belief == top[..., None]).sum(axis=-1) == 1)
+    held = np.flip(np.cumprod(np.flip(on_leader, axis=0), axis=0), axis=0).astype(bool)  # on from t on
+    first = np.argmax(held, axis=0) + 1.0
+    assert ok.any()
+    np.testing.assert_array_equal(np.where(held[-1], first, np.nan), result["time_to_identification"])
 
 
 def test_misses_tell_ties_from_locked_wrong_choices():
