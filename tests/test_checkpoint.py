@@ -254,3 +254,25 @@ def test_cli_scenario_and_ppo_overrides(tmp_path):
         cli.resolve_configs(_args(out=tmp_path, set="mjx.floor_friction=-1"))
     with pytest.raises(ValueError, match="fresh run"):
         cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, ppo="update_epochs=2"))
+
+
+def test_package_versions_name_the_source_tree_where_uninstalled(monkeypatch):
+    """Imported from a checkout on PYTHONPATH (no installed distribution), this package's version comes
+    from the checkout's pyproject.toml; other absent packages stay None."""
+    import importlib.metadata
+    import tomllib
+
+    real = importlib.metadata.version
+
+    def version(name):
+        if name in ("mjx-isli", "brax"):
+            raise importlib.metadata.PackageNotFoundError(name)
+        return real(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", version)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(checkpoint.__file__)))
+    with open(os.path.join(os.path.dirname(root), "pyproject.toml"), "rb") as f:
+        expected = tomllib.load(f)["project"]["version"]
+    versions = checkpoint.package_versions()
+    assert versions["mjx-isli"] == f"{expected} (source tree)"
+    assert versions["brax"] is None and versions["jax"] == real("jax")

@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import tempfile
+import tomllib
 from typing import Any
 
 import jax
@@ -38,14 +39,28 @@ SHARD_BYTES = 12 * 2**20  # bytes per state shard; chosen here, under the device
 VERSIONED_PACKAGES = ("mjx-isli", "jax", "jaxlib", "flax", "optax", "brax", "numpy", "mujoco", "mujoco-mjx")
 
 
+def _source_tree_version() -> str | None:
+    """This package's version from the pyproject.toml of the checkout it runs from, where it is not
+    installed but imported from a source tree on PYTHONPATH (as on the GPU machine); None if there is none."""
+    pyproject = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                             "pyproject.toml")
+    try:
+        with open(pyproject, "rb") as f:
+            project = tomllib.load(f).get("project", {})
+    except (OSError, tomllib.TOMLDecodeError):
+        return None
+    return f"{project['version']} (source tree)" if project.get("name") == "mjx-isli" else None
+
+
 def package_versions() -> dict[str, str | None]:
-    """Installed versions of the packages a run depends on (None where absent)."""
+    """Installed versions of the packages a run depends on (None where absent; this package's own from
+    its source tree where it runs uninstalled)."""
     out: dict[str, str | None] = {}
     for name in VERSIONED_PACKAGES:
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
-            out[name] = None
+            out[name] = _source_tree_version() if name == "mjx-isli" else None
     return out
 
 
