@@ -812,7 +812,7 @@ def run_bench(out: str, profile: Profile, sections: Sequence[str] = SECTIONS, pr
         "argv": _portable_argv(sys.argv), "arguments": arguments,
         "profile_name": profile_name, "profile": dataclasses.asdict(profile), "sections_requested": sections,
         "device": {**device_info(), "devices": [str(d) for d in jax.devices()],
-                   "local_device_count": jax.local_device_count(), "process_count": jax.process_count()},
+                   "local_device_count": jax.local_device_count()},
         "host": {"platform": platform.platform(), "processor": platform.processor(),
                  "cpu_count": os.cpu_count(), "python": sys.version.split()[0],
                  "load_average_1_5_15_min": list(os.getloadavg())},  # other work on the host skews timings

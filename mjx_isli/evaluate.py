@@ -4,6 +4,10 @@ All episodes run side by side in one batched, jitted rollout (``rollout.make_run
 advances the progress bar between chunks of steps. Writes ``summary.json`` (headline figures, with the
 device and package versions) and ``episodes.npz`` (per-episode arrays), and on request the paper's
 evaluation figures (``plots.py``).
+
+``--distributed`` (one process per host, ``distributed.py``): the episodes are split over every
+process's devices and the results gathered to each; process 0 alone shows the progress bar, writes
+``--out`` and prints, and no process returns before process 0 has written.
 """
 
 from __future__ import annotations
@@ -16,7 +20,9 @@ from typing import Any
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 
+from mjx_isli import distributed
 from mjx_isli.atomic import atomic_write, write_json
 from mjx_isli.baselines import make_baseline
 from mjx_isli.env import IsliEnv, make_env
@@ -25,8 +31,11 @@ from mjx_isli.rollout import make_runner, summarise
 
 
 def device_info() -> dict[str, Any]:
+    """The first device's platform and kind; the device and process counts (every process's devices under
+    jax.distributed)."""
     d = jax.devices()[0]
-    return {"platform": d.platform, "device_kind": d.device_kind, "device_count": jax.device_count()}
+    return {"platform": d.platform, "device_kind": d.device_kind, "device_count": jax.device_count(),
+            "process_count": jax.process_count()}
 
 
 def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False,
@@ -72,6 +81,7 @@ def add_eval_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--plots", action="store_true", help="also write the evaluation figures (PNG) to --out")
     p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
     p.add_argument("--no-progress", action="store_true")
+    distributed.add_distributed_args(p, "the episodes")
     p.set_defaults(func=eval_command)
     return p
 
@@ -81,26 +91,40 @@ def eval_command(args: argparse.Namespace) -> int:
 
     if args.plots and not args.out:
         raise ValueError("--plots needs --out DIR")
+    distributed.initialize(args)  # before any other JAX call
+    lead = jax.process_index() == 0
     cfg = scenario_from_args(args)
     env = make_env(cfg, backend=args.backend)
     prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer)
     desc = f"eval {prober.name} x{args.episodes}"
-    with progress_bar(cfg.episode.length, desc, not args.no_progress) as bar:
+    with progress_bar(cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
     summary["checkpoint"] = args.checkpoint
     summary["transfer"] = bool(args.transfer and args.checkpoint)
     summary["sample"] = bool(args.sample and args.checkpoint)
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        write_json(os.path.join(args.out, "summary.json"), summary)
-        atomic_write(os.path.join(args.out, "episodes.npz"), lambda f: np.savez_compressed(f, **result),
-                     binary=True)
-        if args.plots:
-            from mjx_isli import plots
-
-            plots.distance_histograms(result, os.path.join(args.out, "distance_histogram.png"),
-                                      title=f"{prober.name}, {env.backend}, N={env.n_agents}")
-            one = make_runner(env, prober, record_belief=True)(jax.random.PRNGKey(args.seed), 1)
-            plots.belief_over_time(one, cfg.episode.ctrl_dt, os.path.join(args.out, "belief.png"))
-    print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
+    one = None  # the belief figure's episode; every process runs it (a collective under jax.distributed)
+    if args.plots:
+        one = make_runner(env, prober, record_belief=True)(jax.random.PRNGKey(args.seed), 1)
+    if lead:
+        if args.out:
+            write_results(args.out, summary, result, one, f"{prober.name}, {env.backend}, N={env.n_agents}",
+                          cfg.episode.ctrl_dt)
+        print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
+    if jax.process_count() > 1:  # no process returns before process 0 has written
+        multihost_utils.sync_global_devices("isli eval: results written")
     return 0
+
+
+def write_results(out: str, summary: dict, result: dict, belief_episode: dict | None, title: str,
+                  ctrl_dt: float) -> None:
+    """``summary.json`` and ``episodes.npz`` into ``out``, each atomically, and, given ``belief_episode``
+    (a one-episode ``record_belief`` result), the figures ``distance_histogram.png`` and ``belief.png``
+    (``ctrl_dt``: s per step)."""
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, "summary.json"), summary)
+    atomic_write(os.path.join(out, "episodes.npz"), lambda f: np.savez_compressed(f, **result), binary=True)
+    if belief_episode is not None:
+        from mjx_isli import plots
+
+        plots.distance_histograms(result, os.path.join(out, "distance_histogram.png"), title=title)
+        plots.belief_over_time(belief_episode, ctrl_dt, os.path.join(out, "belief.png"))

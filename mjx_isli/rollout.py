@@ -5,10 +5,11 @@ so one slot is one episode. Time is cut into chunks of ``chunk`` steps: one comp
 chunk, called length / chunk times from the host, which is where the progress bar advances. No Python
 loop runs over episodes or single steps.
 
-Devices: the episodes are split evenly over every device (a 1-D mesh over ``jax.devices()``); a count
-that does not divide evenly is padded with extra episodes, which are dropped from the result. Episode i
-draws the same keys whatever the count (JAX's partitionable threefry), so results do not depend on the
-number of devices.
+Devices: the episodes are split evenly over every device (a 1-D mesh over ``jax.devices()``: under
+``jax.distributed``, every process's); a count that does not divide evenly by the device count is padded
+with extra episodes, which are dropped from the result. Episode i draws the same keys whatever the count
+(JAX's partitionable threefry), so results do not depend on the number of devices or processes. Every
+process calls the runner alike and gets the whole result (``distributed.to_host``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_isli import prober as prober_lib
 from mjx_isli import rewards
+from mjx_isli.distributed import to_host
 from mjx_isli.env import IsliEnv
 from mjx_isli.policies import Prober
 
@@ -121,7 +123,7 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
                 progress(steps)
 
         def host(x, dtype=None) -> np.ndarray:  # the first n_episodes rows, on the host (padding dropped)
-            return np.asarray(x, dtype)[:n_episodes]
+            return np.asarray(to_host(x), dtype)[:n_episodes]
 
         es = c.state.pipeline_state
         half = length // 2
@@ -140,7 +142,7 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             "choice_since": host(c.acc.choice_since),
         }
         if record_belief:
-            out["belief"] = np.concatenate([np.asarray(b)[:, :n_episodes] for b in beliefs], axis=0)
+            out["belief"] = np.concatenate([to_host(b)[:, :n_episodes] for b in beliefs], axis=0)
         return out
 
     return run

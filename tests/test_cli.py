@@ -21,6 +21,8 @@ def test_rollout_json(capsys):
     (["rollout", "--set", "prober.interaction_radius=-1"], "prober.interaction_radius"),
     (["rollout", "--set", "swarm.colour=red"], "unknown key"),
     (["rollout", "--episodes", "0"], "--episodes"),
+    (["eval", "--policy", "oracle", "--num-processes", "2"], "need --distributed"),
+    (["train", "--out", "never-written", "--coordinator", "localhost:1234"], "need --distributed"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, field):
     assert main(argv) == 2

@@ -1,8 +1,12 @@
-"""`isli train --distributed`: two processes (jax.distributed over gloo, 2 fake CPU devices each) train as
-one 4-device run, stopped after one host call and resumed, against one process on 4 devices run through.
+"""`isli train --distributed` and `isli eval --distributed`: two processes (jax.distributed over gloo,
+2 fake CPU devices each) against one process on 4 devices.
 
-Process 0 alone writes the checkpoints and logs; the env state, split over both processes' devices, is
-gathered for the checkpoint and placed again over them on resume.
+Training: the two stop after one host call and resume, against one run through. Process 0 alone writes
+the checkpoints and logs; the env state, split over both processes' devices, is gathered for the
+checkpoint and placed again over them on resume.
+
+Evaluation: the episodes are split over both processes' devices and gathered to each; process 0 alone
+shows the progress bar, writes --out (summary, per-episode arrays, figures) and prints the summary.
 """
 
 import json
@@ -27,40 +31,45 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start(args: list[str], devices: int) -> subprocess.Popen:
+def _start(command: str, args: list[str], devices: int) -> subprocess.Popen:
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", JAX_PLATFORMS="cpu")
-    return subprocess.Popen([sys.executable, "-m", "mjx_isli.cli", "train", *args], env=env,
+    return subprocess.Popen([sys.executable, "-m", "mjx_isli.cli", command, *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait(procs: list[subprocess.Popen]) -> list[str]:
+def _wait(procs: list[subprocess.Popen]) -> list[tuple[str, str]]:
+    """Each process's (stdout, stderr), once all have exited with 0."""
     outs = []
     for proc in procs:
         out, err = proc.communicate(timeout=900)
         assert proc.returncode == 0, err[-4000:]
-        outs.append(out)
+        outs.append((out, err))
     return outs
 
 
-def _distributed(out: str, extra: list[str]) -> list[subprocess.Popen]:
-    cluster = ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
-    return [_start(["--out", out, *cluster, "--process-id", str(i), *extra], devices=2) for i in range(2)]
+def _distributed(command: str, per_process: list[list[str]]) -> list[subprocess.Popen]:
+    """One process of ``isli COMMAND`` on 2 fake devices per argument list, with the cluster flags."""
+    cluster = ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes",
+               str(len(per_process))]
+    return [_start(command, [*cluster, "--process-id", str(i), *args], devices=2)
+            for i, args in enumerate(per_process)]
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     ref, dist = str(tmp_path_factory.mktemp("one_process")), str(tmp_path_factory.mktemp("two_processes"))
-    first = [_start(["--out", ref, *SMOKE], devices=4), *_distributed(dist, [*SMOKE, "--max-minutes", "0"])]
+    first = [_start("train", ["--out", ref, *SMOKE], devices=4),
+             *_distributed("train", [["--out", dist, *SMOKE, "--max-minutes", "0"]] * 2)]
     _wait(first)
     stopped = checkpoint.list_checkpoints(dist)
-    outs = _wait(_distributed(dist, ["--resume", dist, "--no-progress"]))
+    outs = _wait(_distributed("train", [["--out", dist, "--resume", dist, "--no-progress"]] * 2))
     return ref, dist, stopped, outs
 
 
 def test_the_two_processes_stop_after_one_call_and_resume_to_the_end(runs):
     ref, dist, stopped, outs = runs
     assert [os.path.basename(p) for p in stopped] == ["ckpt_000000002"]
-    assert all("updates 4 / 4" in out for out in outs)
+    assert all("updates 4 / 4" in out for out, _ in outs)
     assert [os.path.basename(p) for p in checkpoint.list_checkpoints(dist)] == [
         os.path.basename(p) for p in checkpoint.list_checkpoints(ref)]
     assert not [n for n in os.listdir(dist) if n.startswith(".tmp_ckpt_")]
@@ -90,3 +99,53 @@ def test_two_processes_train_as_one_process_on_as_many_devices(runs):
 def _params(path: str) -> dict:
     with open(path, "rb") as f:
         return serialization.msgpack_restore(f.read())
+
+
+# 6 episodes, padded to 8 over the 4 devices of either run; 160 steps: the oracle identifies 5 of 6
+EVAL = ["--policy", "oracle", "--episodes", "6", "--set", "episode.length=160", "--plots"]
+EVAL_FILES = ["belief.png", "distance_histogram.png", "episodes.npz", "summary.json"]
+
+
+@pytest.fixture(scope="module")
+def evals(tmp_path_factory):
+    """One process on 4 devices and two on 2 each; process 1 gets its own --out (on a shared filesystem
+    it would be process 0's), so that anything it wrote would show. The two show the progress bar."""
+    root = tmp_path_factory.mktemp("eval")
+    ref, zero, one = (str(root / name) for name in ("one_process", "process_0", "process_1"))
+    procs = [_start("eval", ["--out", ref, *EVAL, "--no-progress"], devices=4),
+             *_distributed("eval", [["--out", zero, *EVAL], ["--out", one, *EVAL]])]
+    return ref, zero, one, _wait(procs)
+
+
+def test_two_processes_evaluate_as_one_process_on_as_many_devices(evals):
+    ref, zero, _, _ = evals
+    one, two = (_summary(folder) for folder in (ref, zero))
+    assert one["episodes"] == 6 and 0.0 < one["accuracy"] < 1.0 and one["misses"]["count"] > 0
+    assert one["time_to_identification_median_s"] is not None
+    assert (one.pop("device")["process_count"], two.pop("device")["process_count"]) == (1, 2)
+    assert {k: v for k, v in two.items() if k != "wall_time_s"} == {
+        k: v for k, v in one.items() if k != "wall_time_s"}
+    with np.load(os.path.join(ref, "episodes.npz")) as a, np.load(os.path.join(zero, "episodes.npz")) as b:
+        assert sorted(a.files) == sorted(b.files) and len(a.files) > 10
+        for name in a.files:
+            np.testing.assert_array_equal(b[name], a[name], err_msg=name)
+
+
+def test_process_zero_alone_shows_writes_and_prints(evals):
+    ref, zero, one, ((_, _), (out_0, err_0), (out_1, err_1)) = evals
+    assert sorted(os.listdir(zero)) == sorted(os.listdir(ref)) == EVAL_FILES  # no temporary files left
+    assert not os.path.exists(one)
+    summary = _summary(zero)
+    assert json.loads(_printed(out_0)) == {k: v for k, v in summary.items() if k != "versions"}
+    assert _printed(out_1) == ""
+    assert "eval oracle x6" in err_0 and "eval oracle x6" not in err_1
+
+
+def _summary(folder: str) -> dict:
+    with open(os.path.join(folder, "summary.json")) as f:
+        return json.load(f)
+
+
+def _printed(out: str) -> str:
+    """What the command printed: stdout less gloo's own lines ("[Gloo] Rank 0 is connected ...")."""
+    return "".join(line for line in out.splitlines(keepends=True) if not line.startswith("[Gloo]"))

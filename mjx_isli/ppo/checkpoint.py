@@ -33,6 +33,8 @@ import numpy as np
 from flax import serialization
 from jax.experimental import multihost_utils
 
+from mjx_isli.distributed import to_host
+
 PREFIX = "ckpt_"
 FORMAT = 1  # bump when the layout changes
 SHARD_BYTES = 12 * 2**20  # bytes per state shard; chosen here, under the device's 16 MiB per returned file
@@ -71,10 +73,7 @@ def _is_key(x: Any) -> bool:
 def _to_numpy(x: Any) -> np.ndarray:
     """A leaf on the host, whole: an array split over several processes' devices is gathered first
     (a collective: every process must call this for the same leaves in the same order)."""
-    x = jax.random.key_data(x) if _is_key(x) else x
-    if isinstance(x, jax.Array) and not x.is_fully_addressable:
-        x = multihost_utils.process_allgather(x, tiled=True)
-    return np.asarray(x)
+    return to_host(jax.random.key_data(x) if _is_key(x) else x)
 
 
 def _fsync_file(path: str) -> None:

@@ -26,6 +26,7 @@ import argparse
 import sys
 from typing import Any
 
+from mjx_isli import distributed
 from mjx_isli.config import default_config, from_dict
 from mjx_isli.env import make_env
 from mjx_isli.ppo import checkpoint
@@ -62,14 +63,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="with --max-minutes: the learning rate reaches lr_end when the budget ends (as "
                         "estimated from the host calls' wall clock), not at --steps, if it ends first")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.add_argument("--distributed", action="store_true",
-                   help="call jax.distributed.initialize() first: one process per host, the envs split over "
-                        "every host's devices, process 0 writing (eval/PERFORMANCE.md); on SLURM, Open MPI "
-                        "or Cloud TPU the three flags below are detected, elsewhere give them")
-    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
-                   help="with --distributed: process 0's address and a free port, the same for every process")
-    p.add_argument("--num-processes", type=int, default=None, help="with --distributed: how many processes")
-    p.add_argument("--process-id", type=int, default=None, help="with --distributed: this one's, 0 .. H-1")
+    distributed.add_distributed_args(p, "the envs")
     p.set_defaults(func=train_command)
     return p
 
@@ -120,14 +114,7 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
 
 
 def train_command(args: argparse.Namespace) -> int:
-    cluster = {"coordinator_address": args.coordinator, "num_processes": args.num_processes,
-               "process_id": args.process_id}
-    if not args.distributed and any(v is not None for v in cluster.values()):
-        raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
-    if args.distributed:  # before any other JAX call; what is not given, jax detects from the cluster
-        import jax
-
-        jax.distributed.initialize(**cluster)
+    distributed.initialize(args)  # before any other JAX call
     scenario, ppo, backend, seed = resolve_configs(args)
     env = make_env(scenario, backend=backend)
     trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))
