@@ -3,7 +3,7 @@
 The content goes to a temporary file in the target's folder (same filesystem, so the rename is atomic),
 is flushed and fsynced, gets the mode that ``open`` would have given it, and then replaces the target
 with ``os.replace``. On any error the temporary file is removed and the target is left as it was.
-Used for every result the package writes (evaluation JSON and arrays, bench reports, policy exports);
+Used for every result the package writes (evaluation JSON, arrays and figures, bench reports, policy exports);
 checkpoints, being folders, use the same steps in ``ppo/checkpoint.py``.
 """
 

@@ -17,14 +17,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mjx_isli.atomic import atomic_write  # noqa: E402
+
 LEADER_COLOUR = "tab:green"  # the paper's figures draw the leader green, the prober red
 OTHER_COLOUR = "goldenrod"
 
 
 def _save(fig, path: str) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    """``fig`` as a PNG at ``path``, atomically (``atomic.py``), then closed."""
+    try:
+        fig.tight_layout()
+        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120), binary=True)
+    finally:
+        plt.close(fig)
 
 
 def training_curves(runs: dict[str, tuple[np.ndarray, np.ndarray]], oracle_return: float | None,

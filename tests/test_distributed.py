@@ -2,8 +2,8 @@
 2 fake CPU devices each) against one process on 4 devices.
 
 Training: the two stop after one host call and resume, against one run through. Process 0 alone writes
-the checkpoints and logs; the env state, split over both processes' devices, is gathered for the
-checkpoint and placed again over them on resume.
+the checkpoints and logs and prints the closing line; the env state, split over both processes' devices,
+is gathered for the checkpoint and placed again over them on resume.
 
 Evaluation: the episodes are split over both processes' devices and gathered to each; process 0 alone
 shows the progress bar, writes --out (summary, per-episode arrays, figures) and prints the summary.
@@ -69,7 +69,9 @@ def runs(tmp_path_factory):
 def test_the_two_processes_stop_after_one_call_and_resume_to_the_end(runs):
     ref, dist, stopped, outs = runs
     assert [os.path.basename(p) for p in stopped] == ["ckpt_000000002"]
-    assert all("updates 4 / 4" in out for out, _ in outs)
+    (out_0, _), (out_1, _) = outs
+    assert f"updates 4 / 4, checkpoints in {dist}" in out_0
+    assert _printed(out_1) == ""  # process 0 alone prints
     assert [os.path.basename(p) for p in checkpoint.list_checkpoints(dist)] == [
         os.path.basename(p) for p in checkpoint.list_checkpoints(ref)]
     assert not [n for n in os.listdir(dist) if n.startswith(".tmp_ckpt_")]

@@ -26,6 +26,8 @@ import argparse
 import sys
 from typing import Any
 
+import jax
+
 from mjx_isli import distributed
 from mjx_isli.config import default_config, from_dict
 from mjx_isli.env import make_env
@@ -122,7 +124,8 @@ def train_command(args: argparse.Namespace) -> int:
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,
                           progress=not args.no_progress, init_from=args.init, fit_schedule=args.fit_schedule)
-    print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
+    if jax.process_index() == 0:  # under jax.distributed, process 0 alone prints
+        print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
     return 0
 
 
