@@ -3,8 +3,10 @@
 The content goes to a temporary file in the target's folder (same filesystem, so the rename is atomic),
 is flushed and fsynced, gets the mode that ``open`` would have given it, and then replaces the target
 with ``os.replace``. On any error the temporary file is removed and the target is left as it was.
-Used for every result the package writes (evaluation JSON, arrays and figures, bench reports, policy exports);
-checkpoints, being folders, use the same steps in ``ppo/checkpoint.py``.
+Used for every result the package writes (evaluation JSON, arrays and figures, bench reports, policy exports,
+videos); checkpoints, being folders, use the same steps in ``ppo/checkpoint.py``. ``atomic_path`` serves
+writers that open the file by name themselves (video encoders): it hands out the temporary path, with the
+target's suffix, since encoders choose the format by it.
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import IO, Any
 
 
@@ -22,16 +25,21 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write(path: str, write: Callable[[IO], Any], binary: bool = False, fsync: bool = True) -> None:
-    """Call ``write(f)`` on a temporary file, then move it to ``path`` (folders are created)."""
+@contextmanager
+def atomic_path(path: str | os.PathLike, fsync: bool = True) -> Iterator[str]:
+    """Yield a temporary path next to ``path`` (folders are created) for the caller to write, by any
+    means; when the block ends without error, fsync it (unless ``fsync`` is false) and move it to
+    ``path``. On an error the temporary file is removed and ``path`` is left as it was."""
+    path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".tmp_{os.path.basename(path)}.", dir=folder)
+    base = os.path.basename(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".tmp_{base}.", suffix=os.path.splitext(base)[1], dir=folder)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
-            write(f)
-            f.flush()
-            if fsync:
+        yield tmp
+        if fsync:
+            with open(tmp, "rb") as f:  # the writer may have closed its own handle without syncing
                 os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 -> what open() would have given the file
         os.replace(tmp, path)
@@ -39,6 +47,15 @@ def atomic_write(path: str, write: Callable[[IO], Any], binary: bool = False, fs
         if os.path.exists(tmp):
             os.remove(tmp)
         raise
+
+
+def atomic_write(path: str, write: Callable[[IO], Any], binary: bool = False, fsync: bool = True) -> None:
+    """Call ``write(f)`` on a temporary file, then move it to ``path`` (folders are created)."""
+    with atomic_path(path, fsync=False) as tmp, open(tmp, "wb" if binary else "w") as f:
+        write(f)
+        f.flush()
+        if fsync:
+            os.fsync(f.fileno())
 
 
 def write_json(path: str, obj: Any, indent: int = 2, fsync: bool = True) -> None:

@@ -41,6 +41,7 @@ import numpy as np
 
 from mjx_isli import overlay, scene
 from mjx_isli import prober as prober_lib
+from mjx_isli.atomic import atomic_path
 from mjx_isli.config import ScenarioConfig
 from mjx_isli.env import IsliEnv, make_env
 from mjx_isli.policies import Prober
@@ -397,8 +398,14 @@ def _mediapy_ffmpeg() -> bool:
 def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> str:
     """Stream frames (H, W, 3) uint8 into ``path``: GIF if it ends in .gif, else MP4. Returns the writer
     used: "pillow-gif", "ffmpeg-h264" (mediapy) or "opencv-mp4v" (see the module docstring). MP4 frames
-    stream to the encoder; a GIF holds them all until Pillow writes it."""
-    path = Path(path)
+    stream to the encoder; a GIF holds them all until Pillow writes it. The encoder writes a temporary
+    file beside ``path`` that replaces it only when the video is whole (``atomic.atomic_path``): an
+    interrupted render keeps the earlier video."""
+    with atomic_path(path) as tmp:
+        return _encode(Path(tmp), frames, fps)
+
+
+def _encode(path: Path, frames: Iterable[np.ndarray], fps: float) -> str:
     it = iter(frames)
     try:
         head = next(it)

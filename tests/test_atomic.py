@@ -4,7 +4,7 @@ import stat
 
 import pytest
 
-from mjx_isli.atomic import atomic_write, write_json
+from mjx_isli.atomic import atomic_path, atomic_write, write_json
 
 
 def test_write_json_round_trips_and_leaves_no_temporary_file(tmp_path):
@@ -35,3 +35,20 @@ def test_binary_file_gets_the_mode_open_would_give(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+
+
+def test_atomic_path_keeps_the_suffix_and_replaces_only_on_success(tmp_path):
+    path = tmp_path / "episode.mp4"
+    path.write_bytes(b"old")
+    with atomic_path(path) as tmp:
+        assert tmp.endswith(".mp4") and os.path.dirname(tmp) == str(tmp_path)
+        with open(tmp, "wb") as f:  # a writer that opens the file by name
+            f.write(b"new")
+        assert path.read_bytes() == b"old"  # not replaced before the block ends
+    assert path.read_bytes() == b"new"
+    with pytest.raises(RuntimeError, match="encoder died"), atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(b"part")
+        raise RuntimeError("encoder died")
+    assert path.read_bytes() == b"new"
+    assert os.listdir(tmp_path) == ["episode.mp4"]

@@ -5,6 +5,7 @@ use the point-mass backend, whose jitted rollout compiles in seconds; that one c
 """
 
 import argparse
+import os
 import sys
 
 import jax
@@ -169,6 +170,21 @@ def test_gif_round_trip(frames, tmp_path):
     assert render.write_video(path, frames, fps=10) == "pillow-gif"
     with Image.open(path) as im:
         assert im.n_frames == len(frames) and im.size == SMALL
+
+
+def test_an_interrupted_video_keeps_the_earlier_one(frames, tmp_path):
+    path = tmp_path / "episode.gif"
+    render.write_video(path, frames, fps=10)
+    before = path.read_bytes()
+
+    def interrupted():
+        yield from frames[:2]
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        render.write_video(path, interrupted(), fps=10)
+    assert path.read_bytes() == before
+    assert os.listdir(tmp_path) == ["episode.gif"]
 
 
 def test_bad_sizes_rejected(cfg):
