@@ -148,6 +148,26 @@ def _summary(folder: str) -> dict:
         return json.load(f)
 
 
+# gloo's connection message, "[Gloo] Rank 2 is connected to 3 peer ranks. Expected number of connected
+# peer ranks is : 3", comes to stdout in these pieces and numbers; the two ranks of one process write theirs
+# at once, so the pieces of the two messages can interleave (seen in CI)
+GLOO_PIECES = ("[Gloo] Rank ", " is connected to ", " peer ranks. ",
+               "Expected number of connected peer ranks is : ")
+
+
 def _printed(out: str) -> str:
-    """What the command printed: stdout less gloo's own lines ("[Gloo] Rank 0 is connected ...")."""
-    return "".join(line for line in out.splitlines(keepends=True) if not line.startswith("[Gloo]"))
+    """What the command printed: stdout less gloo's messages, whole or interleaved: their text pieces are
+    removed, then the lines left with nothing but their numbers (no indent), and blank lines."""
+    for piece in GLOO_PIECES:
+        out = out.replace(piece, "")
+    lines = (line for line in out.splitlines(keepends=True) if line.strip())
+    return "".join(line for line in lines if not line.rstrip("\n").isdigit())  # "  256" is JSON's
+
+
+def test_printed_drops_interleaved_gloo_messages():
+    tail = " peer ranks. Expected number of connected peer ranks is : 3\n"
+    one = "[Gloo] Rank 2 is connected to 3" + tail
+    interleaved = "[Gloo] Rank 2 is connected to [Gloo] Rank 3 is connected to 3" + tail + "3" + tail
+    printed = '{\n  "accuracy": 1.0,\n  "episodes": [\n    256\n  ]\n}\n'
+    assert _printed(one + interleaved) == ""
+    assert _printed(interleaved + printed + one) == printed
