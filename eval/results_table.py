@@ -85,6 +85,12 @@ def _acc(s: dict | None) -> str:
     return f"{s['accuracy']:.4f}" if s else "not run"
 
 
+def _acc_ci(s: dict) -> str:
+    """The accuracy with its 95% Wilson interval: a target met by the point estimate alone shows it."""
+    low, high = s["accuracy_ci95"]
+    return f"{s['accuracy']:.4f} [{low:.4f}, {high:.4f}]"
+
+
 def targets(oracle: dict) -> list[str]:
     """Issue 5's targets, each with the measured figure it is judged on (computed, not typed in).
 
@@ -105,10 +111,10 @@ def targets(oracle: dict) -> list[str]:
     ff, ff_sampled = both("pointmass-n6-ff")
     sampled_note = (lambda x: f"; sampled {_acc(x)}" if x else "")
     add("point mass N = 6, random leader: accuracy >= 0.97",
-        f"{_acc(s5)} ({s5['episodes']:,} episodes){sampled_note(s5_sampled)}" if s5 else "",
+        f"{_acc_ci(s5)} ({s5['episodes']:,} episodes){sampled_note(s5_sampled)}" if s5 else "",
         s5["accuracy"] >= 0.97 if s5 else None)
     add("point mass N = 6, leader = agent 3: accuracy >= 0.97",
-        f"{_acc(s5_l3)} ({s5_l3['episodes']:,} episodes)" if s5_l3 else "",
+        f"{_acc_ci(s5_l3)} ({s5_l3['episodes']:,} episodes)" if s5_l3 else "",
         s5_l3["accuracy"] >= 0.97 if s5_l3 else None)
     if s5:
         ref = oracle[("pointmass", 6)]
@@ -118,11 +124,11 @@ def targets(oracle: dict) -> list[str]:
             ratio >= 0.97)
     mjx, mjx_sampled = both("mjx-n6")
     add("MJX N = 6: accuracy >= 0.95",
-        f"{_acc(mjx)} (mjx-n6, fine-tuned on MJX; {mjx['episodes']:,} episodes){sampled_note(mjx_sampled)}"
+        f"{_acc_ci(mjx)} (mjx-n6, fine-tuned on MJX; {mjx['episodes']:,} episodes){sampled_note(mjx_sampled)}"
         if mjx else "", mjx["accuracy"] >= 0.95 if mjx else None)
     for n in (10, 20, 30):
         s, sampled = both(f"pointmass-n{n}")
-        add(f"point mass N = {n}: accuracy >= 0.90", f"{_acc(s)}{sampled_note(sampled)}" if s else "",
+        add(f"point mass N = {n}: accuracy >= 0.90", f"{_acc_ci(s)}{sampled_note(sampled)}" if s else "",
             s["accuracy"] >= 0.90 if s else None)
     if s5 and ff:
         add("S5 beats feed-forward (N = 6): accuracy",
@@ -148,8 +154,9 @@ def targets(oracle: dict) -> list[str]:
                     m5 is not None and (mb is None or m5 < mb))
     return ["## Targets (issue 5)", "",
             "Judged on greedy actions (`isli eval`'s default); the sampled figures (`--sample`) are shown "
-            "beside them. Time to identification is the mean over identified episodes only, so a prober "
-            "that identifies few episodes can still show a short one; the median over all episodes, a miss "
+            "beside them. An accuracy target is judged on the point estimate, shown with its 95% Wilson "
+            "interval. Time to identification is the mean over identified episodes only, so a prober that "
+            "identifies few episodes can still show a short one; the median over all episodes, a miss "
             "counting as never, does not have that bias and is shown for the heuristics as well.", "",
             "| target | measured | met |", "| --- | --- | --- |", *rows, ""]
 
