@@ -28,6 +28,8 @@
 # state) with its stored configs, e.g. an earlier command's /tmp/run_<tag> on a machine still warm:
 # one schedule over several commands, and metrics.jsonl holds every part. An MJX run is
 # evaluated greedy only (10,000 MJX episodes take about 80 s on an H100) unless SAMPLE_MJX=1.
+# Size MINUTES to the command's limit: a point-mass run took MINUTES x 60 + 85 s on a fresh H100 (wheels,
+# compile, two evaluations), and the limit is what device time is left when that is less than asked.
 # Run from the repo root with .whl carried (../shared/tools/device-wheels.sh); NO_WHEELS=1 PRESET=smoke
 # tries it on a CPU.
 set -uo pipefail
@@ -63,14 +65,17 @@ for spec in "$@"; do
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
+  # the archive is written after training and again after each evaluation, so that a command stopped by
+  # its time limit during the evaluations still brings the trained prober back
+  tar -cf "$out/run_$tag.tar" -C "$keep" .
   modes=(random); [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
   for mode in "${modes[@]}"; do
     sample=(); [[ $mode == sampled ]] && sample=(--sample)
     python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
       "${sample[@]}" --no-progress --out "/tmp/eval_${tag}_$mode" > /dev/null 2>> "$keep/train.log" \
       && cp "/tmp/eval_${tag}_$mode/summary.json" "$keep/summary_$mode.json"
+    tar -cf "$out/run_$tag.tar" -C "$keep" .
   done
-  tar -cf "$out/run_$tag.tar" -C "$keep" .
   echo "== $tag: $(tail -n 1 "$run/metrics.jsonl" | cut -c1-300)"
   grep -h '"accuracy"' "$keep"/summary_*.json
 done
