@@ -66,15 +66,17 @@ for spec in "$@"; do
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
   # the archive is written after training and again after each evaluation, so that a command stopped by
-  # its time limit during the evaluations still brings the trained prober back
-  tar -cf "$out/run_$tag.tar" -C "$keep" .
+  # its time limit during the evaluations still brings the trained prober back (a whole archive: each is
+  # written beside it and then renamed)
+  pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$out/run_$tag.tar"; }
+  pack
   modes=(random); [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
   for mode in "${modes[@]}"; do
     sample=(); [[ $mode == sampled ]] && sample=(--sample)
     python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
       "${sample[@]}" --no-progress --out "/tmp/eval_${tag}_$mode" > /dev/null 2>> "$keep/train.log" \
       && cp "/tmp/eval_${tag}_$mode/summary.json" "$keep/summary_$mode.json"
-    tar -cf "$out/run_$tag.tar" -C "$keep" .
+    pack
   done
   echo "== $tag: $(tail -n 1 "$run/metrics.jsonl" | cut -c1-300)"
   grep -h '"accuracy"' "$keep"/summary_*.json
