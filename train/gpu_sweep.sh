@@ -39,6 +39,10 @@ shift 2
 episodes=${EPISODES:-10000}
 source train/device_env.sh || exit 2
 mkdir -p "$out"
+# the run's archive, written after training and again after each evaluation, so that a command stopped by
+# its time limit during the evaluations still brings the trained prober back (a whole archive: each is
+# written beside it and then renamed)
+pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$out/run_$tag.tar"; }
 for spec in "$@"; do
   IFS=: read -r n seed kind from <<< "$spec"
   [[ $kind == mjx && -z $from ]] && from=${INIT:-}
@@ -65,10 +69,6 @@ for spec in "$@"; do
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
-  # the archive is written after training and again after each evaluation, so that a command stopped by
-  # its time limit during the evaluations still brings the trained prober back (a whole archive: each is
-  # written beside it and then renamed)
-  pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$out/run_$tag.tar"; }
   pack
   modes=(random); [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
   for mode in "${modes[@]}"; do
