@@ -23,6 +23,7 @@ def test_rollout_json(capsys):
     (["rollout", "--episodes", "0"], "--episodes"),
     (["eval", "--policy", "oracle", "--num-processes", "2"], "need --distributed"),
     (["train", "--out", "never-written", "--coordinator", "localhost:1234"], "need --distributed"),
+    (["eval", "--policy", "oracle", "--heartbeat-timeout", "30"], "need --distributed"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, field):
     assert main(argv) == 2

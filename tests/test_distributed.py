@@ -9,6 +9,7 @@ Evaluation: the episodes are split over both processes' devices and gathered to 
 shows the progress bar, writes --out (summary, per-episode arrays, figures) and prints the summary.
 """
 
+import argparse
 import json
 import os
 import socket
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
+from mjx_isli import distributed
 from mjx_isli.ppo import checkpoint
 
 SMOKE = ["--preset", "smoke", "--set", "episode.length=24", "--no-progress"]  # 4 updates, 2 per host call
@@ -50,7 +52,7 @@ def _wait(procs: list[subprocess.Popen]) -> list[tuple[str, str]]:
 def _distributed(command: str, per_process: list[list[str]]) -> list[subprocess.Popen]:
     """One process of ``isli COMMAND`` on 2 fake devices per argument list, with the cluster flags."""
     cluster = ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes",
-               str(len(per_process))]
+               str(len(per_process)), "--heartbeat-timeout", "60"]
     return [_start(command, [*cluster, "--process-id", str(i), *args], devices=2)
             for i, args in enumerate(per_process)]
 
@@ -171,3 +173,24 @@ def test_printed_drops_interleaved_gloo_messages():
     printed = '{\n  "accuracy": 1.0,\n  "episodes": [\n    256\n  ]\n}\n'
     assert _printed(one + interleaved) == ""
     assert _printed(interleaved + printed + one) == printed
+
+
+def _args(**given) -> argparse.Namespace:
+    flags = {"distributed": True, "coordinator": "localhost:1234", "num_processes": 2, "process_id": 0,
+             "heartbeat_timeout": None}
+    return argparse.Namespace(**{**flags, **given})
+
+
+def test_initialize_passes_the_heartbeat_timeout_only_where_given(monkeypatch):
+    calls = []
+    monkeypatch.setattr(jax.distributed, "initialize", lambda **kw: calls.append(kw))
+    distributed.initialize(_args())
+    distributed.initialize(_args(heartbeat_timeout=15))
+    cluster = {"coordinator_address": "localhost:1234", "num_processes": 2, "process_id": 0}
+    assert calls == [cluster, dict(cluster, heartbeat_timeout_seconds=15)]
+    with pytest.raises(ValueError, match="--heartbeat-timeout must be"):
+        distributed.initialize(_args(heartbeat_timeout=0))
+    with pytest.raises(ValueError, match="--heartbeat-timeout need --distributed"):
+        distributed.initialize(_args(distributed=False, coordinator=None, num_processes=None,
+                                     process_id=None, heartbeat_timeout=15))
+    assert len(calls) == 2

@@ -3,7 +3,8 @@
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
                [--resume DIR | --init CKPT] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
                [--max-minutes M [--fit-schedule]]
-               [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]]
+               [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]
+                              [--heartbeat-timeout S]]
 
 A fresh run takes the scenario ``default_config(n_agents=N)`` and the PPO preset, with ``--steps``
 overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for the feed-forward one;
