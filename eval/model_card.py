@@ -24,6 +24,12 @@ def _jsonl(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def _versions(versions: dict[str, str | None]) -> str:
+    """The versions row: a package that the run found no version of (None, e.g. this package run
+    uninstalled before a1836d1 read its version from the source tree) reads "not recorded"."""
+    return ", ".join(f"{k} {v if v is not None else 'not recorded'}" for k, v in versions.items())
+
+
 def _code_row(code: dict, committed_in: str | None) -> str:
     """``committed_in``: ``provenance.commit_with_sources`` of the run's source hash. A machine's copied
     tree may carry stale git metadata; the commit whose package sources hash the same is named then."""
@@ -88,7 +94,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
         *([_source_row(meta)] if meta.get("init_from") else []),
-        f"| package versions | {', '.join(f'{k} {v}' for k, v in meta.get('versions', {}).items())} |",
+        f"| package versions | {_versions(meta.get('versions', {}))} |",
         *([_code_row(c, commit_with_sources(c["source_sha256"]))] if (c := meta.get("code")) else []),
         f"| reproduce | `{command}` |",
         "",

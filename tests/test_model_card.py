@@ -77,3 +77,9 @@ def test_a_run_stopped_by_its_time_budget_says_so(repo_script):
     fitted = model_card._updates({"update": 7, "ppo": ppo, "schedule_updates": 7})  # --fit-schedule
     assert fitted.startswith("7 updates; the learning-rate schedule fitted")
     assert "its end at update 7 of the 10 planned" in fitted
+
+
+def test_a_version_the_run_did_not_find_reads_not_recorded(repo_script):
+    model_card = repo_script("eval/model_card.py")
+    row = model_card._versions({"jax": "0.11.2", "mjx-isli": None})
+    assert row == "jax 0.11.2, mjx-isli not recorded"
