@@ -3,8 +3,9 @@
     python eval/ingest.py RUN.tar NAME [--hardware "one NVIDIA H100"]
 
 writes models/NAME/{meta.json, params.msgpack, metrics.jsonl, MODEL_CARD.md} and
-eval/results/NAME/{summary_*.json, train_<device>.log}. The summaries' "checkpoint" field (the device's
-scratch folder) becomes models/NAME, the path the table's commands use; nothing else is changed.
+eval/results/NAME/{summary_*.json, episodes_*.npz, train_<device>.log}. The summaries' "checkpoint"
+field (the device's scratch folder) becomes models/NAME, the path the table's commands use; nothing else
+is changed. The card lists the evaluations random, sampled, fixed leader, MJX transfer, in that order.
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
                 path = os.path.join(results_dir, base)
                 write_json(path, s)
                 summaries.append(path)
+            elif base.startswith("episodes_") and base.endswith(".npz"):  # e.g. LEADER=3's, for Fig. 4
+                atomic_write(os.path.join(results_dir, base), lambda f, data=data: f.write(data), binary=True)
             elif base == "train.log":
                 log = data
     if log:  # the device's scratch run folder becomes the conventional runs/NAME
@@ -58,6 +61,9 @@ def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
         device = device or first
         atomic_write(os.path.join(results_dir, f"train_{_slug(device) or 'gpu'}.log"),
                      lambda f: f.write(log), binary=True)
+    order = ("summary_random", "summary_sampled", "summary_leader", "summary_mjx")  # the card's order
+    summaries.sort(key=lambda p: next((i for i, o in enumerate(order) if os.path.basename(p).startswith(o)),
+                                      len(order)))
     return model_dir, results_dir, summaries, device
 
 

@@ -2,8 +2,8 @@
 # Several probers in one GPU command: for each SPEC, train the `fast` preset for at most MINUTES (or
 # STEPS env steps, whichever comes first), then evaluate it on 10,000 episodes with a random leader,
 # greedy and sampled. Each run leaves OUT_DIR/run_<tag>.tar (meta.json, params.msgpack, metrics.jsonl,
-# summary_random.json, summary_sampled.json, train.log); eval/ingest.py files it into models/ and
-# eval/results/.
+# summary_random.json, summary_sampled.json, train.log, and those of LEADER and TRANSFER_RUN below);
+# eval/ingest.py files it into models/ and eval/results/.
 #
 #   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:KIND[:INIT]]
 #   KIND: empty (S5, point mass), ff (feed-forward) or mjx (S5 on MJX); INIT: a checkpoint to start from
@@ -21,6 +21,9 @@
 # STEPS=150 M in 2.5 minutes on an H200 stopped at 92 M and scored 0.867 where its 0.8915 source had
 # finished its schedule (N = 20, not shipped).
 #
+# LEADER=K adds a greedy evaluation with the leader fixed as agent K (summary_leaderK.json and its
+# per-episode arrays, episodes_leaderK.npz: paper Fig. 4 from eval/figures.py); TRANSFER_RUN=1 evaluates
+# each point-mass run on the MJX backend as well (summary_mjx_transfer.json; about 80 s on an H100).
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
 # TRAIN_ARGS adds flags to every fresh `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"). RESUME=1
@@ -71,11 +74,19 @@ for spec in "$@"; do
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
   pack
   modes=(random); [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
+  [[ -n ${LEADER:-} ]] && modes+=("leader$LEADER")
+  [[ $backend == pointmass && -n ${TRANSFER_RUN:-} ]] && modes+=(mjx_transfer)
   for mode in "${modes[@]}"; do
-    sample=(); [[ $mode == sampled ]] && sample=(--sample)
-    python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$backend" --n "$n" --episodes "$episodes" \
-      "${sample[@]}" --no-progress --out "/tmp/eval_${tag}_$mode" > /dev/null 2>> "$keep/train.log" \
+    extra=() eval_backend=$backend
+    case $mode in
+      sampled) extra=(--sample) ;;
+      leader*) extra=(--leader "$LEADER") ;;
+      mjx_transfer) extra=(--transfer) eval_backend=mjx ;;
+    esac
+    python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$eval_backend" --n "$n" --episodes "$episodes" \
+      "${extra[@]}" --no-progress --out "/tmp/eval_${tag}_$mode" > /dev/null 2>> "$keep/train.log" \
       && cp "/tmp/eval_${tag}_$mode/summary.json" "$keep/summary_$mode.json"
+    [[ $mode == leader* ]] && cp "/tmp/eval_${tag}_$mode/episodes.npz" "$keep/episodes_$mode.npz"
     pack
   done
   echo "== $tag: $(tail -n 1 "$run/metrics.jsonl" | cut -c1-300)"
