@@ -2,7 +2,8 @@
 
     python eval/figures.py
 
-Inputs: the model cards' training logs (models/*/metrics.jsonl), the oracle's return
+Inputs: the model cards' training logs (models/*/metrics.jsonl, with those of the earlier versions of a
+model fine-tuned in place, from git: provenance.training_stages), the oracle's return
 (eval/baselines/pointmass_oracle_n6.json), the per-episode arrays of the leader-3 evaluation
 (eval/results/<model>/episodes_leader3.npz), and every eval/results/*/summary_*.json for accuracy vs N.
 The belief-over-time figure reruns one episode of the shipped N = 6 prober on the CPU.
@@ -17,7 +18,7 @@ import os
 import jax
 import numpy as np
 
-from mjx_isli import plots
+from mjx_isli import plots, provenance
 from mjx_isli.config import default_config
 from mjx_isli.env import make_env
 from mjx_isli.ppo.prober import load_prober
@@ -27,19 +28,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "eval", "figures")
 
 
-def _jsonl(path: str) -> list[dict]:
-    with open(path) as f:
-        return [json.loads(line) for line in f if line.strip()]
-
-
 def training_curves() -> None:
     runs = {}
     for path in sorted(glob.glob(os.path.join(ROOT, "models", "pointmass-n6*", "metrics.jsonl"))):
-        rows = [r for r in _jsonl(path) if "episode_return" in r]
+        model = os.path.relpath(os.path.dirname(path), ROOT)
+        stages = provenance.training_stages(model)  # a model fine-tuned in place: its earlier versions too
+        rows = [r for stage in stages for r in stage if "episode_return" in r]
         with open(os.path.join(os.path.dirname(path), "meta.json")) as f:
             meta = json.load(f)
         arch = "S5" if meta["ppo"]["network"]["memory"] else "feed-forward"
-        label = f"{arch}, seed {meta['seed']} ({os.path.basename(os.path.dirname(path))})"
+        parts = f", {len(stages)} stages" if len(stages) > 1 else ""
+        label = f"{arch}, seed {meta['seed']} ({os.path.basename(model)}{parts})"
         steps = np.array([r["env_steps"] for r in rows])
         runs[label] = (steps, np.array([r["episode_return"] for r in rows]))
     with open(os.path.join(ROOT, "eval", "baselines", "pointmass_oracle_n6.json")) as f:

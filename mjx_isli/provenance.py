@@ -98,3 +98,34 @@ def code_identity() -> dict[str, Any]:
         return {"commit": None, "dirty": None, **source}
     dirty = None if status.returncode else bool(status.stdout.strip())
     return {"commit": head.stdout.strip(), "dirty": dirty, **source}
+
+
+def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]:
+    """The training log (``metrics.jsonl`` rows) of the shipped model at ``model`` (a folder relative to
+    the repository) and, where it was fine-tuned in place from an earlier version of itself, those of the
+    earlier versions, read from the commits that hold them (``commit_with_checkpoint``): oldest first,
+    each stage's ``env_steps`` counted on from the end of the stages before it. A chain ends at a source
+    kept elsewhere, or that git does not hold."""
+    model = model.rstrip("/")
+    with open(root / model / "meta.json") as f:
+        meta = json.load(f)
+    with open(root / model / "metrics.jsonl") as f:
+        stages = [[json.loads(line) for line in f if line.strip()]]
+    steps = [int(meta["env_steps"])]
+    while (source := meta.get("init_from")) and source.get("checkpoint", "").rstrip("/") == model:
+        commit = commit_with_checkpoint(model, int(source["env_steps"]), root)
+        if commit is None:
+            break
+        try:
+            meta = json.loads(_git(root, "show", f"{commit}:{model}/meta.json"))
+            log = _git(root, "show", f"{commit}:{model}/metrics.jsonl").decode()
+        except (OSError, subprocess.SubprocessError):
+            break
+        stages.insert(0, [json.loads(line) for line in log.splitlines() if line.strip()])
+        steps.insert(0, int(meta["env_steps"]))
+    before = 0
+    for stage, own in zip(stages, steps, strict=True):
+        for row in stage:
+            row["env_steps"] += before
+        before += own
+    return stages

@@ -83,3 +83,24 @@ def test_a_version_the_run_did_not_find_reads_not_recorded(repo_script):
     model_card = repo_script("eval/model_card.py")
     row = model_card._versions({"jax": "0.11.2", "mjx-isli": None})
     assert row == "jax 0.11.2, mjx-isli not recorded"
+
+
+def test_a_model_fine_tuned_in_place_has_the_logs_of_its_earlier_versions(tmp_path):
+    subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
+    model = tmp_path / "models" / "m"
+    model.mkdir(parents=True)
+    (tmp_path / "pkg").mkdir()
+    source = None
+    for steps, ret in ((100, -5.0), (40, 2.0), (30, 3.0)):  # trained, then fine-tuned into itself twice
+        meta = {"env_steps": steps, **({"init_from": source} if source else {})}
+        (model / "meta.json").write_text(json.dumps(meta))
+        (model / "metrics.jsonl").write_text(
+            "".join(json.dumps({"env_steps": s, "episode_return": ret}) + "\n" for s in (steps // 2, steps)))
+        _commit(tmp_path, f"x = {steps}\n")
+        source = {"checkpoint": "models/m", "env_steps": steps}
+    stages = provenance.training_stages("models/m", tmp_path)
+    assert [[r["env_steps"] for r in s] for s in stages] == [[50, 100], [120, 140], [155, 170]]
+    assert [s[0]["episode_return"] for s in stages] == [-5.0, 2.0, 3.0]
+    (model / "meta.json").write_text(json.dumps({"env_steps": 30, "init_from": {"checkpoint": "models/other",
+                                                                                "env_steps": 40}}))
+    assert len(provenance.training_stages("models/m", tmp_path)) == 1  # a source kept elsewhere: one stage
