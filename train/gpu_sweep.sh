@@ -31,8 +31,10 @@
 # state) with its stored configs, e.g. an earlier command's /tmp/run_<tag> on a machine still warm:
 # one schedule over several commands, and metrics.jsonl holds every part. An MJX run is
 # evaluated greedy only (10,000 MJX episodes take about 80 s on an H100) unless SAMPLE_MJX=1.
-# Size MINUTES to the command's limit: a point-mass run took MINUTES x 60 + 85 s on a fresh H100 (wheels,
-# compile, two evaluations), and the limit is what device time is left when that is less than asked.
+# Size MINUTES to the command's limit, MINUTES = (limit - 150 s) / 60: a point-mass run took MINUTES x 60
+# + 85 s on a fresh H100 (wheels, compile, two evaluations), but 8.0 minutes on a fresh H200 reached its
+# 600-s limit during the sampled evaluation (the greedy one was in the archive), and 3.3 minutes on the
+# same machine still warm took 305 s. The limit is what device time is left when that is less than asked.
 # Run from the repo root with .whl carried (../shared/tools/device-wheels.sh); NO_WHEELS=1 PRESET=smoke
 # tries it on a CPU.
 set -uo pipefail
