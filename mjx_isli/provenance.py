@@ -112,7 +112,7 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
     with open(root / model / "metrics.jsonl") as f:
         stages = [[json.loads(line) for line in f if line.strip()]]
     steps = [int(meta["env_steps"])]
-    while (source := meta.get("init_from")) and source.get("checkpoint", "").rstrip("/") == model:
+    while (source := meta.get("init_from")) and (source.get("checkpoint") or "").rstrip("/") == model:
         commit = commit_with_checkpoint(model, int(source["env_steps"]), root)
         if commit is None:
             break
