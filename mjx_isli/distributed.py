@@ -51,9 +51,9 @@ def initialize(args: argparse.Namespace) -> None:
             raise ValueError("--coordinator, --num-processes, --process-id and --heartbeat-timeout need "
                              "--distributed")
         return
-    if heartbeat is not None and heartbeat < 1:
-        raise ValueError(f"--heartbeat-timeout must be a whole number of seconds >= 1, got {heartbeat}")
     if heartbeat is not None:
+        if heartbeat < 1:
+            raise ValueError(f"--heartbeat-timeout must be a whole number of seconds >= 1, got {heartbeat}")
         cluster["heartbeat_timeout_seconds"] = heartbeat
     jax.distributed.initialize(**cluster)
 

@@ -175,22 +175,23 @@ def test_printed_drops_interleaved_gloo_messages():
     assert _printed(interleaved + printed + one) == printed
 
 
-def _args(**given) -> argparse.Namespace:
-    flags = {"distributed": True, "coordinator": "localhost:1234", "num_processes": 2, "process_id": 0,
-             "heartbeat_timeout": None}
-    return argparse.Namespace(**{**flags, **given})
+def _args(*argv: str) -> argparse.Namespace:
+    """``argv`` parsed by the flags that ``isli train`` and ``isli eval`` take."""
+    p = argparse.ArgumentParser()
+    distributed.add_distributed_args(p, "the envs")
+    return p.parse_args(list(argv))
 
 
 def test_initialize_passes_the_heartbeat_timeout_only_where_given(monkeypatch):
     calls = []
     monkeypatch.setattr(jax.distributed, "initialize", lambda **kw: calls.append(kw))
-    distributed.initialize(_args())
-    distributed.initialize(_args(heartbeat_timeout=15))
+    given = ["--distributed", "--coordinator", "localhost:1234", "--num-processes", "2", "--process-id", "0"]
+    distributed.initialize(_args(*given))
+    distributed.initialize(_args(*given, "--heartbeat-timeout", "15"))
     cluster = {"coordinator_address": "localhost:1234", "num_processes": 2, "process_id": 0}
     assert calls == [cluster, dict(cluster, heartbeat_timeout_seconds=15)]
     with pytest.raises(ValueError, match="--heartbeat-timeout must be"):
-        distributed.initialize(_args(heartbeat_timeout=0))
+        distributed.initialize(_args(*given, "--heartbeat-timeout", "0"))
     with pytest.raises(ValueError, match="--heartbeat-timeout need --distributed"):
-        distributed.initialize(_args(distributed=False, coordinator=None, num_processes=None,
-                                     process_id=None, heartbeat_timeout=15))
+        distributed.initialize(_args("--heartbeat-timeout", "15"))
     assert len(calls) == 2
