@@ -62,8 +62,18 @@ def _source_row(meta: dict) -> str:
     source = meta["init_from"]
     held = commit_with_checkpoint(source["checkpoint"], source["env_steps"])
     where = f"; that version is in commit {held[:7]}" if held else ""
-    return (f"| fine-tuned from | {source['checkpoint']} ({source['backend']}, {source['env_steps']:,} "
-            f"env steps{_in_all(meta)}{where}) |")
+    other_n = source.get("n_agents") not in (None, meta["n_agents"])
+    swarm = f"N = {source['n_agents']}, " if other_n else ""
+    return (f"| fine-tuned from | {source['checkpoint']} ({source['backend']}, {swarm}"
+            f"{source['env_steps']:,} env steps{_in_all(meta)}{where}) |")
+
+
+def _pooling(net: dict) -> str:
+    """The agents' rows pooled by attention (a network for every N), or flattened (the paper's)."""
+    if net.get("pooling", "flatten") != "attention":
+        return ""
+    return (f", attention pooling over the agents ({net['n_queries']} queries, {net['n_heads']} heads, "
+            f"width {net['token_dim']}: fits every N)")
 
 
 def _in_all(meta: dict) -> str:
@@ -87,7 +97,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| backend | {meta['backend']} |",
         f"| swarm size N | {meta['n_agents']} |",
         f"| policy | {'S5 (' + str(net['n_layers']) + ' blocks)' if net['memory'] else 'feed-forward'}, "
-        f"embedding {net.get('embedding', 'grid')}, {meta['action_mode']} actions |",
+        f"embedding {net.get('embedding', 'grid')}{_pooling(net)}, {meta['action_mode']} actions |",
         f"| PPO | {ppo['num_envs']} envs x {ppo['rollout_length']} steps, "
         f"lr {ppo['lr_start']} -> {ppo['lr_end']} over {ppo['total_steps']:,} steps |",
         f"| trained | {meta['env_steps']:,} env steps ({_updates(meta)}), seed {meta['seed']} |",

@@ -47,7 +47,9 @@ def _training(model: str) -> str:
     start = ""
     if source := meta.get("init_from"):  # fine-tuned: the steps before, of another model or its own past
         name = "its earlier version" if source["checkpoint"] == f"models/{model}" else source["checkpoint"]
-        start = f" after {source['env_steps'] / 1e6:.1f} M of {name}"
+        other_n = source.get("n_agents") not in (None, meta["n_agents"])  # a curriculum over N
+        swarm = f" at N = {source['n_agents']}" if other_n else ""
+        start = f" after {source['env_steps'] / 1e6:.1f} M of {name}{swarm}"
         if (total := lineage_env_steps(meta)) is not None:  # the whole chain of fine-tunes is recorded
             start += f", {total / 1e6:.1f} M in all"
     return f"{meta['env_steps'] / 1e6:.1f} M{wall}{start}"

@@ -14,20 +14,39 @@ module level) runs it, one env at a time:
 ``step`` is unbatched (one robot runs one policy): obs (N + 1, 2), a bool ``first``, the carry a tuple of
 ``n_layers`` complex64 (P/2,) states (S5) or () (feed-forward). It computes what ``ActorCritic.step``
 followed by ``Categorical.mode`` / ``DiagGaussian.mode`` and ``to_env_action`` compute for one env (the
-greedy ``NetworkProber``), in float32: bucketing and look-up-table embedding (embedding.py), the Dense
+greedy ``NetworkProber``), in float32: bucketing and look-up-table embedding (embedding.py), the rows
+flattened or pooled by attention over the agents (``network.pooling``, pooling.py), the Dense
 projection, the S5 blocks x + GLU(GELU(SSM(LayerNorm(x)))) with the state zeroed before a ``first`` step
 (s5.py), or their feed-forward twins (actor_critic.py), then the actor MLP. The critic is not exported:
 acting does not read it.
+
+Swarm size: a flattened policy (``network.pooling="flatten"``, the paper's) takes exactly the exported
+N + 1 = ``n_agents`` + 1 rows. An attention-pooled one (``"attention"``) takes any N >= 1, as the JAX
+network built by ``make_network`` for that N with the same parameters does: every agent row is bucketed
+within the exported agent-row bounds (the first row of obs_low/obs_high), the last row within the
+prober-row bounds (their last row). Where the exported agent rows have unequal bounds (no env of this
+project makes such bounds), it takes the exported N only.
 
 File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float32 arrays and no pickles
 (``np.load(allow_pickle=False)`` reads it), written atomically (``atomic.atomic_write``):
   meta                          0-d str array, JSON: kind, format, n_agents, obs_low/obs_high (N + 1, 2),
                                 action_mode, action_bins, accel_bins (bin index -> m/s^2, from
                                 ``actions.bin_values``), max_accel, prober_max_speed, ctrl_dt, network
-                                (the ``NetworkConfig`` fields) and source (checkpoint, update, env_steps,
-                                backend, seed, package versions of the training run)
-  embed.table                   (E, n_e) the look-up table
-  encoder.proj.kernel, .bias    (M n_e, H), (H,); M = N + 1 ("grid") or 2 (N + 1) ("coordinate")
+                                (the ``NetworkConfig`` fields; an export without network.pooling, from
+                                before pooling existed, reads as "flatten") and source (checkpoint,
+                                update, env_steps, backend, seed, package versions of the training run)
+  embed.table                   (E, n_e) the look-up table; F = n_e ("grid") or 2 n_e ("coordinate")
+                                features per observation row
+  encoder.proj.kernel, .bias    (M, H), (H,); M = (N + 1) F, the rows flattened (network.pooling
+                                "flatten", or absent), or K D + F, the attention pooling's output
+  attention pooling (network.pooling "attention"; D = token_dim, K = n_queries, n_h = n_heads, d = D / n_h;
+  the flax shapes of ``AttentionPooling``):
+  pool.token_in.kernel, .bias   (2 F, D), (D,) on each agent's token [its row, the prober's row], GELU
+  pool.token_hidden.kernel, .bias   (D, D), (D,) then GELU
+  pool.key.kernel, .bias        (D, n_h, d), (n_h, d)
+  pool.value.kernel, .bias      (D, n_h, d), (n_h, d)
+  pool.queries                  (K, n_h, d) the learnt queries (softmax(q . k / sqrt(d)) over the agents)
+  pool.out.kernel, .bias        (n_h, d, D), (D,) each query's heads -> D features
   encoder.layers_<l>.norm.scale, .norm.bias   (H,) LayerNorm
   S5 (network.memory):
   encoder.layers_<l>.lambda_bar (P/2, 2) (re, im) of Lambda_bar = exp(Lambda Delta), Re(Lambda) clipped
@@ -40,8 +59,8 @@ File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float
   feed-forward (not network.memory):
   encoder.layers_<l>.dense.kernel, .dense.bias   (H, H), (H,) the Dense layer in the SSM's place
   encoder.layers_<l>.gate.kernel, .gate.bias     (H, H), (H,) the GLU gate
-  actor.dense_<j>.kernel, .bias the actor MLP, tanh between layers; the last gives 2 K logits (discrete)
-                                or 2 pre-tanh means (continuous)
+  actor.dense_<j>.kernel, .bias the actor MLP, tanh between layers; the last gives 2 action_bins logits
+                                (discrete) or 2 pre-tanh means (continuous)
 The interleaved layouts let one real matmul replace the two of ``s5._input_drive`` and ``s5._readout``
 (the factor 2 is a power of two, so folding it into C is exact); the sums then run in another order than
 JAX's, which moves the outputs by float32 rounding only (tests/test_deploy.py bounds it).
@@ -68,7 +87,14 @@ GELU_SQRT_2_OVER_PI = np.float32(math.sqrt(2.0 / math.pi))  # flax nn.gelu = jax
 META_FIELDS = ("kind", "format", "n_agents", "obs_low", "obs_high", "action_mode", "action_bins",
                "accel_bins", "max_accel", "prober_max_speed", "ctrl_dt", "network", "source")
 NETWORK_FIELDS = ("memory", "embedding", "n_buckets", "embed_dim", "d_model", "ssm_size", "n_layers",
-                  "actor_hidden")
+                  "actor_hidden")  # network.pooling is optional: exports made before it existed flatten
+POOLINGS = ("flatten", "attention")  # as networks.pooling.POOLINGS (not imported: that module needs JAX)
+ATTENTION_FIELDS = ("token_dim", "n_queries", "n_heads")  # required where network.pooling is "attention"
+
+
+def pooling_of(meta: Mapping[str, Any]) -> str:
+    """The export's ``network.pooling``: "flatten" where it is absent (exports made before it existed)."""
+    return meta["network"].get("pooling", "flatten")
 
 
 def array_shapes(meta: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
@@ -76,9 +102,21 @@ def array_shapes(meta: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     net = meta["network"]
     rows = int(meta["n_agents"]) + 1
     n_e, h, p = net["embed_dim"], net["d_model"], net["ssm_size"]
-    m = rows if net["embedding"] == "grid" else 2 * rows
-    shapes = {"embed.table": (net["n_buckets"], n_e), "encoder.proj.kernel": (m * n_e, h),
-              "encoder.proj.bias": (h,)}
+    f = n_e if net["embedding"] == "grid" else 2 * n_e  # features per embedded row
+    shapes = {"embed.table": (net["n_buckets"], n_e)}
+    if pooling_of(meta) == "attention":
+        d_tok, k, heads = net["token_dim"], net["n_queries"], net["n_heads"]
+        split = (heads, d_tok // heads)
+        shapes.update({"pool.token_in.kernel": (2 * f, d_tok), "pool.token_in.bias": (d_tok,),
+                       "pool.token_hidden.kernel": (d_tok, d_tok), "pool.token_hidden.bias": (d_tok,),
+                       "pool.key.kernel": (d_tok, *split), "pool.key.bias": split,
+                       "pool.value.kernel": (d_tok, *split), "pool.value.bias": split,
+                       "pool.queries": (k, *split), "pool.out.kernel": (*split, d_tok),
+                       "pool.out.bias": (d_tok,)})
+        n_in = k * d_tok + f
+    else:
+        n_in = rows * f
+    shapes.update({"encoder.proj.kernel": (n_in, h), "encoder.proj.bias": (h,)})
     for layer in range(net["n_layers"]):
         pre = f"encoder.layers_{layer}."
         shapes.update({pre + "norm.scale": (h,), pre + "norm.bias": (h,), pre + "gate.kernel": (h, h),
@@ -130,6 +168,10 @@ def export_arrays(network: Any, params: Any, scenario: Any,
     enc = p["encoder"]
     out = {"embed.table": p["embed"]["table"]["embedding"], "encoder.proj.kernel": enc["proj"]["kernel"],
            "encoder.proj.bias": enc["proj"]["bias"]}
+    if cfg.pooling == "attention":  # AttentionPooling's names, flax shapes kept
+        out["pool.queries"] = p["pool"]["queries"]
+        out.update({f"pool.{name}.{leaf}": p["pool"][name][leaf] for name in
+                    ("token_in", "token_hidden", "key", "value", "out") for leaf in ("kernel", "bias")})
     if cfg.memory:
         # discretised by the same jitted code that the JAX policy runs (S5SSM.system)
         systems = jax.device_get(jax.jit(lambda v: network.apply(v, method=_ssm_systems))(params))
@@ -225,9 +267,27 @@ class NumpyPolicy:
         for field in META_FIELDS:
             if field not in meta:
                 raise ValueError(f"{name}: meta field {field!r} is missing")
+        net = meta["network"]
+        if not isinstance(net, dict):
+            raise ValueError(f"{name}: meta field 'network' is {type(net).__name__}, expected an object")
         for field in NETWORK_FIELDS:
-            if field not in meta["network"]:
+            if field not in net:
                 raise ValueError(f"{name}: meta field 'network.{field}' is missing")
+        pool = pooling_of(meta)
+        if pool not in POOLINGS:
+            raise ValueError(f"{name}: meta field network.pooling={pool!r} is invalid: must be one of "
+                             f"{POOLINGS}")
+        if pool == "attention":
+            for field in ATTENTION_FIELDS:
+                if field not in net:
+                    raise ValueError(f"{name}: meta field 'network.{field}' is missing")
+                v = net[field]
+                if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                    raise ValueError(f"{name}: meta field network.{field}={v!r} is invalid: must be an "
+                                     "integer >= 1")
+            if net["token_dim"] % net["n_heads"]:
+                raise ValueError(f"{name}: meta field network.token_dim={net['token_dim']} is invalid: "
+                                 f"must be divisible by network.n_heads={net['n_heads']}")
         for key, shape in array_shapes(meta).items():
             if key not in arrays:
                 raise ValueError(f"{name}: array {key!r} is missing")
@@ -236,18 +296,30 @@ class NumpyPolicy:
                 raise ValueError(f"{name}: array {key!r} is {a.dtype}{list(a.shape)}, expected "
                                  f"float32{list(shape)}")
         self.meta, self.name = meta, name
-        net = meta["network"]
         self.memory, self.n_layers = bool(net["memory"]), int(net["n_layers"])
-        self.embedding = net["embedding"]
+        self.embedding, self.pooling = net["embedding"], pool
         self.n_agents, self.action_mode = int(meta["n_agents"]), meta["action_mode"]
         self.n_buckets, self.half = int(net["n_buckets"]), int(net["ssm_size"]) // 2
         self.obs_shape = (self.n_agents + 1, 2)
         self.side = math.isqrt(self.n_buckets)
         self.obs_low = np.asarray(meta["obs_low"], np.float32)
         self.obs_span = np.asarray(meta["obs_high"], np.float32) - self.obs_low  # as in bucketize
+        # any N: one bound for every agent row (the first), one for the prober row (the last)
+        self.any_n = self.pooling == "attention" and bool((self.obs_low[:-1] == self.obs_low[0]).all()
+                                                          and (self.obs_span[:-1] == self.obs_span[0]).all())
         self.accel_bins = np.asarray(meta["accel_bins"], np.float32)
         a = {k: np.ascontiguousarray(arrays[k]) for k in array_shapes(meta)}
         self.table, self.proj = a["embed.table"], (a["encoder.proj.kernel"], a["encoder.proj.bias"])
+        if self.pooling == "attention":
+            heads, d_tok = int(net["n_heads"]), int(net["token_dim"])
+            pa = {k[len("pool."):]: v for k, v in a.items() if k.startswith("pool.")}
+            self.pool_mlp = [(pa[f"{n}.kernel"], pa[f"{n}.bias"]) for n in ("token_in", "token_hidden")]
+            # DenseGeneral's kernels as matrices: (D, n_h d) for the keys and values, (n_h d, D) for out
+            self.pool_kv = [(pa[f"{n}.kernel"].reshape(d_tok, d_tok), pa[f"{n}.bias"].reshape(-1))
+                            for n in ("key", "value")]
+            self.pool_queries = pa["queries"]  # (K, n_h, d)
+            self.pool_out = (pa["out.kernel"].reshape(d_tok, d_tok), pa["out.bias"])
+            self.head_scale = np.float32(math.sqrt(d_tok // heads))  # sqrt(d), as attention_pool
         self.layers = []
         for i in range(self.n_layers):
             pre = f"encoder.layers_{i}."
@@ -280,9 +352,17 @@ class NumpyPolicy:
     def _check(self, carry: tuple, obs: np.ndarray, first: Any) -> None:
         if not isinstance(first, bool | np.bool_):
             raise ValueError(f"first must be a bool, got {type(first).__name__}")
-        if obs.shape != self.obs_shape:
+        if self.any_n:
+            if obs.ndim != 2 or obs.shape[0] < 2 or obs.shape[1] != 2:
+                raise ValueError(f"obs has shape {obs.shape}, expected (N + 1, 2) for any N >= 1 (this "
+                                 "policy is attention-pooled; N + 1 rows of x, y: the swarm relative to the "
+                                 "prober, then the prober's position)")
+        elif obs.shape != self.obs_shape:
+            why = ("its agent rows have unequal bounds" if self.pooling == "attention" else
+                   "a flattened policy fits the exported swarm size only")
             raise ValueError(f"obs has shape {obs.shape}, expected {self.obs_shape} (N + 1 rows of x, y: "
-                             "the swarm relative to the prober, then the prober's position)")
+                             f"the swarm relative to the prober, then the prober's position; "
+                             f"N={self.n_agents}: {why})")
         if not np.isfinite(obs).all():
             raise ValueError("obs has non-finite entries")
         want = self.n_layers if self.memory else 0
@@ -293,25 +373,53 @@ class NumpyPolicy:
                 raise ValueError(f"carry[{i}] must be a complex64 array of shape ({self.half},), got "
                                  f"{getattr(x, 'dtype', type(x).__name__)}{list(np.shape(x))}")
 
-    def _embed(self, obs: np.ndarray) -> np.ndarray:
-        """``ObservationEmbedding`` for one observation: (N + 1, 2) -> (M n_e,)."""
-        unit = (obs - self.obs_low) / self.obs_span
+    def _rows(self, obs: np.ndarray) -> np.ndarray:
+        """``ObservationEmbedding.rows`` for one observation: (N + 1, 2) -> (N + 1, F), F = n_e ("grid")
+        or 2 n_e ("coordinate")."""
+        low, span = self.obs_low, self.obs_span
+        if obs.shape[0] != low.shape[0]:  # an attention-pooled policy at another N: the same row bounds
+            rows = [0] * (obs.shape[0] - 1) + [-1]
+            low, span = low[rows], span[rows]
+        unit = (obs - low) / span
         if self.embedding == "grid":
             cell = np.clip(np.floor(unit * np.float32(self.side)), 0, self.side - 1).astype(np.intp)
             idx = cell[:, 0] * self.side + cell[:, 1]
         else:
             idx = np.clip(np.floor(unit * np.float32(self.n_buckets)), 0, self.n_buckets - 1).astype(np.intp)
-            idx = idx.reshape(-1)
-        return self.table[idx].reshape(-1)
+        return self.table[idx].reshape(obs.shape[0], -1)
+
+    def _pool(self, rows: np.ndarray) -> np.ndarray:
+        """``AttentionPooling`` for one observation: rows (N + 1, F) -> (K D + F,)."""
+        agents, prober = rows[:-1], rows[-1]
+        h = np.concatenate([agents, np.broadcast_to(prober, agents.shape)], axis=-1)  # (N, 2 F) tokens
+        for kernel, bias in self.pool_mlp:
+            h = _gelu(h @ kernel + bias)
+        (w_k, b_k), (w_v, b_v) = self.pool_kv
+        n, q = h.shape[0], self.pool_queries
+        keys = (h @ w_k + b_k).reshape(n, *q.shape[1:])  # (N, n_h, d)
+        values = (h @ w_v + b_v).reshape(n, *q.shape[1:])
+        logits = np.einsum("khd,nhd->hkn", q, keys) / self.head_scale
+        w = np.exp(logits - logits.max(-1, keepdims=True))
+        w = w / w.sum(-1, keepdims=True)  # softmax over the agents
+        pooled = np.einsum("hkn,nhd->khd", w, values)  # (K, n_h, d)
+        kernel, bias = self.pool_out
+        out = pooled.reshape(q.shape[0], -1) @ kernel + bias  # (K, D)
+        return np.concatenate([out.reshape(-1), prober])
+
+    def _features(self, obs: np.ndarray) -> np.ndarray:
+        """The encoder's input: the embedded rows flattened, or pooled by attention."""
+        rows = self._rows(obs)
+        return self._pool(rows) if self.pooling == "attention" else rows.reshape(-1)
 
     def step(self, carry: tuple, obs: Any, first: bool) -> tuple[tuple, np.ndarray]:
-        """One greedy step: obs (N + 1, 2) (cast to float32), ``first`` true on an episode's first
-        observation (the carry is zeroed before the step) -> (carry, action): (2,) int32 bin indices in
-        discrete mode, (2,) float32 in [-1, 1] in continuous mode, what ``env.step`` takes."""
+        """One greedy step: obs (N + 1, 2) (cast to float32; N = ``n_agents`` for a flattened policy,
+        any N >= 1 for an attention-pooled one), ``first`` true on an episode's first observation (the
+        carry is zeroed before the step) -> (carry, action): (2,) int32 bin indices in discrete mode, (2,)
+        float32 in [-1, 1] in continuous mode, what ``env.step`` takes."""
         obs = np.asarray(obs, np.float32)
         self._check(carry, obs, first)
         kernel, bias = self.proj
-        u = self._embed(obs) @ kernel + bias
+        u = self._features(obs) @ kernel + bias
         out = []
         for i, ((scale, shift), core, (w_gate, b_gate)) in enumerate(self.layers):
             z = _layer_norm(u, scale, shift)
@@ -368,6 +476,8 @@ def export_command(args: argparse.Namespace) -> int:
     meta = export_policy(args.checkpoint, args.out)
     net = meta["network"]
     kind = "S5" if net["memory"] else "feed-forward"
+    if pooling_of(meta) == "attention":
+        kind += ", attention-pooled (any N)"
     print(f"wrote {args.out}: {kind} policy, N={meta['n_agents']}, {meta['action_mode']} actions, "
           f"{os.path.getsize(args.out) / 2**20:.1f} MiB, from update {meta['source']['update']} "
           f"({meta['source']['env_steps']} env steps, {meta['source']['backend']})")

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_isli import actions
+from mjx_isli import actions, deploy
 from mjx_isli.cli import main
 from mjx_isli.config import default_config
 from mjx_isli.deploy import EXPORT_FORMAT, NumpyPolicy, export_arrays, export_policy
@@ -24,6 +24,9 @@ MODELS = {"s5": os.path.join(ROOT, "models", "pointmass-n6"),
           "ff": os.path.join(ROOT, "models", "pointmass-n6-ff")}
 STEPS = 50  # control steps of the comparison rollout
 RESET_AT = 30  # the env is reset here (first=True mid-rollout), so both policies must zero their state
+TINY = {"n_buckets": 64, "embed_dim": 4, "d_model": 16, "ssm_size": 16, "ssm_blocks": 2, "n_layers": 2,
+        "actor_hidden": (16,), "critic_hidden": (16,)}
+POOLED = {**TINY, "n_buckets": 16, "pooling": "attention", "token_dim": 8, "n_queries": 2, "n_heads": 2}
 
 
 @pytest.fixture(scope="module")
@@ -111,32 +114,94 @@ def test_first_resets_the_carry(exported, env):
     assert not all(np.allclose(x, y) for x, y in zip(kept, from_zero, strict=True))
 
 
-@pytest.mark.parametrize("mode, embedding", [("continuous", "coordinate"), ("discrete", "grid")])
-def test_fresh_tiny_network_matches_in_both_action_modes(env, mode, embedding):
-    """A fresh small network through ``export_arrays`` (no checkpoint): continuous actions and the
-    coordinate embedding, which the shipped checkpoints do not use."""
-    cfg = NetworkConfig(embedding=embedding, n_buckets=64, embed_dim=4, d_model=16, ssm_size=16,
-                        ssm_blocks=2, n_layers=2, actor_hidden=(16,), critic_hidden=(16,))
-    network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
-    params = init_params(network, jax.random.PRNGKey(3), env.n_agents + 1)
+def _bounds(source, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
+    """The agent-row and prober-row bounds of ``source`` (an env or a network) for a swarm of
+    ``n_agents``, as observation_bounds lays them out."""
+    rows = [0] * n_agents + [-1]
+    return tuple(np.asarray(b, np.float32)[rows] for b in (source.obs_low, source.obs_high))
+
+
+def _matches_jax(network, params, policy: NumpyPolicy, steps: int = 20, resets=(0, 12), seed: int = 0):
+    """Random observations (edges and beyond too) of ``network``'s shape through the JAX step and the numpy
+    policy, ``first`` at ``resets``: equal discrete actions, continuous ones and the carries to float32
+    rounding, and the encoder's input (embedding, flattened or pooled) to float32 rounding too."""
     prober = NetworkProber(network, params, greedy=True, name="tiny")
-    policy = NumpyPolicy(export_arrays(network, params, env.cfg, {"checkpoint": None}))
     fn = jax.jit(prober.policy_fn)
-    rng = np.random.default_rng(0)
+    features = jax.jit(lambda v, o: network.apply(v, o, method=lambda m, x: m._features(x)))
+    high = np.asarray(network.obs_high, np.float32)
+    rng = np.random.default_rng(seed)
     carry_j, carry_n = prober.init_carry(1), policy.reset()
-    for t in range(20):
-        obs = (rng.uniform(-1.1, 1.1, env.obs_low.shape) * env.obs_high).astype(np.float32)  # edges too
-        first = t in (0, 12)
+    for t in range(steps):
+        obs = (rng.uniform(-1.1, 1.1, high.shape) * high).astype(np.float32)
+        first = t in resets
         carry_j, a_j = fn(params, carry_j, jnp.asarray(obs[None]), jnp.array([first]))
         carry_n, a_n = policy.step(carry_n, obs, first)
         a_j = np.asarray(a_j)[0]
         assert a_n.dtype == a_j.dtype and a_n.shape == (2,)
-        if mode == "discrete":
+        if network.action_mode == "discrete":
             assert np.array_equal(a_n, a_j), t
         else:
             np.testing.assert_allclose(a_n, a_j, atol=1e-5)
         for cj, cn in zip(carry_j, carry_n, strict=True):
             np.testing.assert_allclose(cn, np.asarray(cj)[0], atol=1e-4)
+        np.testing.assert_allclose(policy._features(obs), np.asarray(features(params, obs)), atol=1e-5)
+
+
+@pytest.mark.parametrize("mode, embedding", [("continuous", "coordinate"), ("discrete", "grid")])
+def test_fresh_tiny_network_matches_in_both_action_modes(env, mode, embedding):
+    """A fresh small network through ``export_arrays`` (no checkpoint): continuous actions and the
+    coordinate embedding, which the shipped checkpoints do not use."""
+    cfg = NetworkConfig(**{**TINY, "embedding": embedding})
+    network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
+    params = init_params(network, jax.random.PRNGKey(3), env.n_agents + 1)
+    _matches_jax(network, params, NumpyPolicy(export_arrays(network, params, env.cfg, {"checkpoint": None})))
+
+
+def _pooled(env, memory: bool = True, embedding: str = "grid", mode: str = "discrete", seed: int = 4):
+    """A fresh attention-pooled small network for ``env``'s N, its params and its export."""
+    cfg = NetworkConfig(**{**POOLED, "memory": memory, "embedding": embedding})
+    network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
+    params = init_params(network, jax.random.PRNGKey(seed), env.n_agents + 1)
+    return network, params, export_arrays(network, params, env.cfg, {"checkpoint": None})
+
+
+@pytest.fixture(scope="module")
+def pooled(env):
+    return _pooled(env)
+
+
+@pytest.mark.parametrize("memory, embedding, mode", [(True, "grid", "discrete"), (False, "grid", "discrete"),
+                                                     (True, "coordinate", "continuous")])
+def test_attention_pooled_policy_matches_at_the_exported_and_other_swarm_sizes(env, memory, embedding, mode):
+    """An attention-pooled export acts as the JAX policy at its own N and, with the same parameters, as the
+    JAX network that ``make_network`` builds for another N (the same agent and prober row bounds)."""
+    network, params, arrays = _pooled(env, memory, embedding, mode)
+    policy = NumpyPolicy(arrays)
+    assert policy.pooling == "attention" and policy.any_n
+    _matches_jax(network, params, policy)
+    for n_agents in (1, 11):
+        other = make_network(network.cfg, *_bounds(env, n_agents), mode, env.action_bins)
+        _matches_jax(other, params, policy, steps=12, resets=(0, 7), seed=n_agents)
+
+
+def test_attention_pooled_export_layout(pooled):
+    network, params, arrays = pooled
+    meta = json.loads(str(arrays["meta"]))
+    assert meta["format"] == EXPORT_FORMAT and meta["network"]["pooling"] == "attention"
+    shapes = {k: v.shape for k, v in arrays.items() if k != "meta"}
+    assert shapes == deploy.array_shapes(meta)
+    assert shapes["pool.key.kernel"] == (8, 2, 4) and shapes["pool.key.bias"] == (2, 4)
+    assert shapes["pool.out.kernel"] == (2, 4, 8) and shapes["pool.queries"] == (2, 2, 4)
+    assert shapes["pool.token_in.kernel"] == (2 * 4, 8)
+    assert shapes["encoder.proj.kernel"] == (2 * 8 + 4, 16)  # K D + F
+    pool = params["params"]["pool"]
+    np.testing.assert_array_equal(arrays["pool.value.kernel"], pool["value"]["kernel"])
+    np.testing.assert_array_equal(arrays["pool.queries"], pool["queries"])
+    assert not any("critic" in k for k in arrays)
+    # one parameter set for every N: the JAX network for another N has the shapes of this one
+    other = make_network(network.cfg, *_bounds(network, 2), network.action_mode, network.action_bins)
+    theirs = jax.eval_shape(lambda: init_params(other, jax.random.PRNGKey(0), 3))
+    assert jax.tree.map(jnp.shape, theirs) == jax.tree.map(jnp.shape, params)
 
 
 def test_accel_and_velocity_command_follow_the_env(exported, env):
@@ -181,11 +246,33 @@ def test_numpy_policy_runs_without_jax(exported):
     assert json.loads(res.stdout) == policy.step(c, obs, False)[1].tolist()
 
 
-@pytest.mark.parametrize("obs_shape, field", [((6, 2), "obs has shape"), ((1, 7, 2), "obs has shape")])
-def test_bad_observation_names_the_field(exported, obs_shape, field):
+@pytest.mark.parametrize("obs_shape", [(6, 2), (8, 2), (1, 7, 2), (7, 3)])
+def test_bad_observation_names_the_field(exported, obs_shape):
+    """A flattened policy takes the exported N only."""
     policy = NumpyPolicy.load(exported["s5"][0])
-    with pytest.raises(ValueError, match=field):
+    assert policy.pooling == "flatten" and not policy.any_n
+    with pytest.raises(ValueError, match=r"obs has shape .*expected \(7, 2\).*exported swarm size only"):
         policy.step(policy.reset(), np.zeros(obs_shape), True)
+
+
+@pytest.mark.parametrize("obs_shape", [(1, 2), (0, 2), (7, 3), (1, 7, 2), (14,)])
+def test_attention_pooled_policy_refuses_bad_observations(pooled, obs_shape):
+    policy = NumpyPolicy(pooled[2])
+    with pytest.raises(ValueError, match=r"obs has shape .*any N >= 1 .*attention-pooled"):
+        policy.step(policy.reset(), np.zeros(obs_shape), True)
+
+
+def test_attention_pooled_policy_with_unequal_agent_rows_takes_its_own_n_only(pooled):
+    """No env makes such bounds; the export is still exact at its own N but does not guess another's."""
+    arrays = pooled[2]
+    meta = json.loads(str(arrays["meta"]))
+    low = np.asarray(meta["obs_low"])
+    low[0] *= 2
+    policy = NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "obs_low": low.tolist()}))})
+    assert not policy.any_n
+    policy.step(policy.reset(), np.zeros((7, 2)), True)
+    with pytest.raises(ValueError, match=r"expected \(7, 2\).*unequal bounds"):
+        policy.step(policy.reset(), np.zeros((5, 2)), True)
 
 
 def test_bad_step_inputs_name_the_field(exported):
@@ -223,6 +310,44 @@ def test_files_that_are_not_exports_are_rejected_by_name(exported, tmp_path):
         NumpyPolicy({k: v for k, v in arrays.items() if k != "encoder.layers_3.c"})
     with pytest.raises(ValueError, match=r"array 'actor.dense_0.kernel' is float32\[256, 127\]"):
         NumpyPolicy({**arrays, "actor.dense_0.kernel": arrays["actor.dense_0.kernel"][:, :127]})
+    with pytest.raises(ValueError, match=r"network.pooling='max' is invalid"):
+        NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": {**meta["network"],
+                                                                                 "pooling": "max"}}))})
+
+
+def test_export_without_network_pooling_loads_as_flatten(exported, env):
+    """Exports written before network.pooling existed: the same arrays, no pooling fields in the meta."""
+    with np.load(exported["s5"][0], allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    added = ("pooling", "token_dim", "n_queries", "n_heads")
+    old = {k: v for k, v in meta["network"].items() if k not in added}
+    policy = NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": old}))})
+    new = NumpyPolicy(arrays)
+    assert policy.pooling == new.pooling == "flatten" and not policy.any_n
+    c_old, c_new = policy.reset(), new.reset()
+    for k in range(3):
+        obs = np.asarray(env.reset(jax.random.PRNGKey(k)).obs)
+        (c_old, a_old), (c_new, a_new) = policy.step(c_old, obs, k == 0), new.step(c_new, obs, k == 0)
+        assert np.array_equal(a_old, a_new)
+        assert all(np.array_equal(x, y) for x, y in zip(c_old, c_new, strict=True))
+    with pytest.raises(ValueError, match="obs has shape"):
+        policy.step(policy.reset(), np.zeros((5, 2)), True)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"token_dim": None}, "meta field 'network.token_dim' is missing"),
+    ({"n_heads": 0}, r"network.n_heads=0 is invalid"),
+    ({"token_dim": 7}, r"network.token_dim=7 is invalid: must be divisible by network.n_heads=2"),
+    ({"n_queries": 3}, r"array 'pool.queries' is float32\[2, 2, 4\], expected float32\[3, 2, 4\]")])
+def test_malformed_attention_exports_are_rejected_by_name(pooled, change, message):
+    arrays = pooled[2]
+    meta = json.loads(str(arrays["meta"]))
+    net = {k: v for k, v in {**meta["network"], **change}.items() if v is not None}
+    with pytest.raises(ValueError, match=message):
+        NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": net}))})
+    with pytest.raises(ValueError, match="array 'pool.out.bias' is missing"):
+        NumpyPolicy({k: v for k, v in arrays.items() if k != "pool.out.bias"})
 
 
 def test_cli_export_and_its_errors(tmp_path, capsys):
@@ -233,6 +358,25 @@ def test_cli_export_and_its_errors(tmp_path, capsys):
     assert main(["export", "--checkpoint", str(tmp_path / "none"), "--out", str(tmp_path / "x.npz")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--checkpoint" in err[0] and not (tmp_path / "x.npz").exists()
+
+
+def test_cli_export_names_an_attention_pooled_policy(pooled, tmp_path, capsys, monkeypatch):
+    """``isli export``'s line for an attention-pooled prober (the export itself stubbed: no such checkpoint
+    ships)."""
+    arrays = pooled[2]
+
+    def fake_export(checkpoint_dir, out_path):
+        np.savez(out_path, **arrays)
+        source = {"checkpoint": checkpoint_dir, "update": 3, "env_steps": 96, "backend": "pointmass"}
+        return {**json.loads(str(arrays["meta"])), "source": source}
+
+    monkeypatch.setattr(deploy, "export_policy", fake_export)
+    out = tmp_path / "policy.npz"
+    assert main(["export", "--checkpoint", "unused", "--out", str(out)]) == 0
+    assert "S5, attention-pooled (any N) policy, N=6" in capsys.readouterr().out
+    policy = NumpyPolicy.load(str(out))
+    carry, action = policy.step(policy.reset(), np.zeros((3, 2)), True)  # N = 2
+    assert action.shape == (2,) and len(carry) == 2
 
 
 def test_bench_latency_reports_the_numpy_policy():

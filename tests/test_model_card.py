@@ -104,3 +104,17 @@ def test_a_model_fine_tuned_in_place_has_the_logs_of_its_earlier_versions(tmp_pa
     (model / "meta.json").write_text(json.dumps({"env_steps": 30, "init_from": {"checkpoint": "models/other",
                                                                                 "env_steps": 40}}))
     assert len(provenance.training_stages("models/m", tmp_path)) == 1  # a source kept elsewhere: one stage
+
+
+def test_a_card_names_attention_pooling_and_a_source_of_another_swarm_size(repo_script):
+    model_card = repo_script("eval/model_card.py")
+    assert model_card._pooling({"embedding": "grid"}) == ""  # cards of the paper's network, as before
+    net = {"pooling": "attention", "n_queries": 8, "n_heads": 4, "token_dim": 64}
+    assert "attention pooling over the agents (8 queries, 4 heads, width 64: fits every N)" in (
+        model_card._pooling(net))
+    source = {"checkpoint": "models/a", "backend": "pointmass", "n_agents": 10, "env_steps": 7,
+              "steps_before": 0}
+    meta = {"n_agents": 30, "env_steps": 5, "init_from": source}
+    assert "(pointmass, N = 10, 7 env steps; 12 env steps in all)" in model_card._source_row(meta)
+    same = dict(meta, n_agents=10)
+    assert "N = " not in model_card._source_row(same)

@@ -90,9 +90,13 @@ def _sequence_vs_step(net, params, seed):
     return dist, value, dist_s, value_s
 
 
-@pytest.mark.parametrize("memory,mode", [(True, "discrete"), (True, "continuous"), (False, "discrete")])
-def test_rollout_form_equals_step_form(memory, mode):
-    cfg = SMALL if memory else NetworkConfig(**{**SMALL.__dict__, "memory": False})
+@pytest.mark.parametrize("memory,mode,pooling", [(True, "discrete", "flatten"),
+                                                 (True, "continuous", "flatten"),
+                                                 (False, "discrete", "flatten"),
+                                                 (True, "discrete", "attention")])
+def test_rollout_form_equals_step_form(memory, mode, pooling):
+    cfg = NetworkConfig(**{**SMALL.__dict__, "memory": memory, "pooling": pooling, "token_dim": 8,
+                           "n_queries": 2, "n_heads": 2})
     net = make_network(cfg, LOW, HIGH, mode, 11)
     params = _init(net)
     dist, value, dist_s, value_s = _sequence_vs_step(net, params, 1)
@@ -123,7 +127,8 @@ def test_reset_makes_the_policy_forget_the_previous_episode():
 
 
 @pytest.mark.parametrize("field,value", [("embedding", "pixels"), ("n_buckets", 1000), ("ssm_size", 30),
-                                         ("n_layers", 0), ("dt_min", 1.0), ("actor_hidden", [128])])
+                                         ("n_layers", 0), ("dt_min", 1.0), ("actor_hidden", [128]),
+                                         ("pooling", "max"), ("token_dim", 30), ("n_queries", 0)])
 def test_bad_network_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         NetworkConfig(**{field: value})

@@ -5,12 +5,16 @@
 # summary_random.json, summary_sampled.json, train.log, and those of LEADER and TRANSFER_RUN below);
 # eval/ingest.py files it into models/ and eval/results/.
 #
-#   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:KIND[:INIT]]
-#   KIND: empty (S5, point mass), ff (feed-forward) or mjx (S5 on MJX); INIT: a checkpoint to start from
+#   train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]      SPEC = N:SEED[:KIND[:INIT[:MINUTES]]]
+#   KIND: empty (S5, point mass), ff (feed-forward) or mjx (S5 on MJX); INIT: a checkpoint to start from,
+#   or an earlier spec's run folder /tmp/run_<tag>; MINUTES: this spec's budget instead of the command's
 #   e.g. train/gpu_sweep.sh "$OUT" 2.0 10:0 20:0 30:0        (tags n10_s0, n20_s0, n30_s0)
 #        train/gpu_sweep.sh "$OUT" 1.5 6:0:ff 6:1            (the feed-forward ablation, a second seed)
 #        train/gpu_sweep.sh "$OUT" 4 6:0:mjx:models/pointmass-n6   (MJX, fine-tuned; tag n6_s0_mjx_init)
 #        INIT=models/pointmass-n6 ... 6:0:mjx                 (the same: INIT is the default for :mjx)
+#        TRAIN_ARGS="--ppo network.pooling=attention" FIT=1 ... "$OUT" 2.5 10:0 30:0::/tmp/run_n10_s0:4.0
+#            (a curriculum over N: an attention-pooled prober, which fits every N, trained 2.5 minutes at
+#            N = 10, then 4 more at N = 30 from it; tags n10_s0, n30_s0_init)
 #
 # FIT=1 fits each run's learning-rate schedule to MINUTES (`isli train --fit-schedule`): it ends where the
 # budget ends if that comes before STEPS. Without it, size STEPS to what MINUTES allows: the learning
@@ -49,7 +53,7 @@ mkdir -p "$out"
 # written beside it and then renamed)
 pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$out/run_$tag.tar"; }
 for spec in "$@"; do
-  IFS=: read -r n seed kind from <<< "$spec"
+  IFS=: read -r n seed kind from spec_minutes <<< "$spec"
   [[ $kind == mjx && -z $from ]] && from=${INIT:-}
   tag=n${n}_s${seed}${kind:+_$kind}${from:+_init}
   ff=(); [[ $kind == ff ]] && ff=(--ff)
@@ -70,7 +74,7 @@ for spec in "$@"; do
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
   python3 -m mjx_isli.cli train --backend "$backend" --n "$n" --seed "$seed" \
     "${ff[@]}" "${init[@]}" "${args[@]}" "${fit[@]}" \
-    --steps "${STEPS:-500000000}" --max-minutes "$minutes" --out "$run" --no-progress 2>&1 \
+    --steps "${STEPS:-500000000}" --max-minutes "${spec_minutes:-$minutes}" --out "$run" --no-progress 2>&1 \
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"

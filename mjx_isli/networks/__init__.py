@@ -9,8 +9,9 @@ from mjx_isli.networks.actor_critic import (
     initial_carry,
     make_network,
     param_count,
+    size_independent,
     to_env_action,
 )
 
 __all__ = ["ActorCritic", "Categorical", "DiagGaussian", "NetworkConfig", "init_params", "initial_carry",
-           "make_network", "param_count", "to_env_action"]
+           "make_network", "param_count", "size_independent", "to_env_action"]

@@ -1,5 +1,9 @@
 """The prober's policy (paper III-D, Fig. 2): embedding -> encoder -> actor and critic MLPs.
 
+Embedding: the look-up table of embedding.py, its rows flattened (the paper's, ``pooling="flatten"``)
+or pooled by attention over the agents (``pooling="attention"``, pooling.py), which makes the
+parameters independent of the swarm size N.
+
 Encoders: the paper's S5 stack (``memory=True``) or, for the ablation "does memory matter", a
 feed-forward stack of the same width and depth with a Dense layer where the SSM was (``memory=False``,
 empty carry). Actor: two independent categorical heads of ``action_bins`` logits (x and y acceleration)
@@ -26,6 +30,7 @@ import numpy as np
 from flax import struct
 
 from mjx_isli.networks.embedding import EMBEDDING_INITS, EMBEDDINGS, ObservationEmbedding, grid_side
+from mjx_isli.networks.pooling import POOLINGS, AttentionPooling
 from mjx_isli.networks.s5 import S5Encoder, s5_initial_carry
 
 
@@ -37,6 +42,11 @@ class NetworkConfig:
     # (flax's random default); chosen here, see embedding.py: with "normal" PPO did not learn in 2 M steps
     n_buckets: int = 1024  # E, look-up-table entries; paper III-D
     embed_dim: int = 8  # n_e, features per bucket; paper III-D
+    pooling: str = "flatten"  # the embedded rows into one vector: "flatten" (paper) or "attention" (an
+    # N-independent network, chosen here; see pooling.py)
+    token_dim: int = 64  # D, agent-token and pooled-feature width ("attention"); chosen here
+    n_queries: int = 8  # K, learnt attention queries ("attention"); chosen here
+    n_heads: int = 4  # attention heads ("attention"); chosen here
     d_model: int = 256  # H, encoder width; chosen here so that the policy has the paper's ~1.1 M params
     ssm_size: int = 256  # P, S5 state size; paper n_p = 256 (conjugate symmetry stores P/2 complex)
     ssm_blocks: int = 8  # J, HiPPO blocks of the initial state matrix; chosen here (S5 uses 1-16)
@@ -58,10 +68,16 @@ def validate_network(cfg: NetworkConfig) -> None:
     if cfg.embedding_init not in EMBEDDING_INITS:
         raise ValueError(f"network.embedding_init={cfg.embedding_init!r} is invalid: must be one of "
                          f"{EMBEDDING_INITS}")
-    for name in ("n_buckets", "embed_dim", "d_model", "ssm_size", "ssm_blocks", "n_layers"):
+    if cfg.pooling not in POOLINGS:
+        raise ValueError(f"network.pooling={cfg.pooling!r} is invalid: must be one of {POOLINGS}")
+    for name in ("n_buckets", "embed_dim", "d_model", "ssm_size", "ssm_blocks", "n_layers", "token_dim",
+                 "n_queries", "n_heads"):
         v = getattr(cfg, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"network.{name}={v!r} is invalid: must be an integer >= 1")
+    if cfg.token_dim % cfg.n_heads:
+        raise ValueError(f"network.token_dim={cfg.token_dim} is invalid: must be divisible by "
+                         f"network.n_heads={cfg.n_heads}")
     if cfg.embedding == "grid":
         grid_side(cfg.n_buckets)
     if cfg.ssm_size % (2 * cfg.ssm_blocks):
@@ -198,6 +214,8 @@ class ActorCritic(nn.Module):
         c = self.cfg
         self.embed = ObservationEmbedding(self.obs_low, self.obs_high, c.n_buckets, c.embed_dim, c.embedding,
                                           c.embedding_init)
+        if c.pooling == "attention":
+            self.pool = AttentionPooling(c.token_dim, c.n_queries, c.n_heads)
         if c.memory:
             self.encoder = S5Encoder(c.d_model, c.ssm_size, c.ssm_blocks, c.n_layers, c.dt_min, c.dt_max)
         else:
@@ -217,15 +235,21 @@ class ActorCritic(nn.Module):
             dist = DiagGaussian(jnp.tanh(a), jnp.broadcast_to(self.log_std, a.shape))
         return dist, self.critic(y)[..., 0]
 
+    def _features(self, obs: jax.Array) -> jax.Array:
+        """obs (..., N + 1, 2) -> the encoder's input (..., F): the embedded rows flattened, or pooled."""
+        if self.cfg.pooling == "attention":
+            return self.pool(self.embed.rows(obs))
+        return self.embed(obs)
+
     def __call__(self, carry: Any, obs: jax.Array, first: jax.Array):
         """Over a rollout: carry, obs (T, B, N + 1, 2) float32, first (T, B) bool -> carry, dist,
         value (T, B)."""
-        carry, y = self.encoder(carry, self.embed(obs), first)
+        carry, y = self.encoder(carry, self._features(obs), first)
         return (carry, *self._heads(y))
 
     def step(self, carry: Any, obs: jax.Array, first: jax.Array):
         """One step: carry, obs (B, N + 1, 2) float32, first (B,) bool -> carry, dist, value (B,)."""
-        carry, y = self.encoder.step(carry, self.embed(obs), first)
+        carry, y = self.encoder.step(carry, self._features(obs), first)
         return (carry, *self._heads(y))
 
 
@@ -243,6 +267,11 @@ def make_network(cfg: NetworkConfig, obs_low: np.ndarray, obs_high: np.ndarray, 
 def initial_carry(cfg: NetworkConfig, batch_size: int) -> Any:
     """Carry at the start of an episode: the S5 encoder's zero states, or () for the feed-forward one."""
     return s5_initial_carry(cfg.n_layers, cfg.ssm_size, batch_size) if cfg.memory else ()
+
+
+def size_independent(cfg: NetworkConfig) -> bool:
+    """Whether the parameters fit observations of every swarm size N (attention pooling, pooling.py)."""
+    return cfg.pooling == "attention"
 
 
 def init_params(network: ActorCritic, key: jax.Array, n_rows: int) -> Any:

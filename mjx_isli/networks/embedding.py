@@ -94,16 +94,24 @@ class ObservationEmbedding(nn.Module):
     mode: str
     init: str = "positional"
 
-    @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        low = jnp.asarray(self.obs_low, jnp.float32)
-        high = jnp.asarray(self.obs_high, jnp.float32)
-        idx = bucketize(obs, low, high, self.n_buckets, self.mode)
+    def setup(self):
         if self.init == "positional":
             def table_init(key, shape, dtype=jnp.float32):
                 del key  # deterministic start
                 return positional_table(*shape, self.mode).astype(dtype)
         else:
             table_init = nn.initializers.variance_scaling(1.0, "fan_in", "normal", out_axis=0)
-        e = nn.Embed(self.n_buckets, self.features, embedding_init=table_init, name="table")(idx)
-        return e.reshape(*idx.shape[:-1], -1)
+        self.table = nn.Embed(self.n_buckets, self.features, embedding_init=table_init)
+
+    def rows(self, obs: jax.Array) -> jax.Array:
+        """(..., N + 1, 2) -> (..., N + 1, F): each row's vectors, F = n_e ("grid") or 2 n_e
+        ("coordinate", the x vector then the y vector)."""
+        low = jnp.asarray(self.obs_low, jnp.float32)
+        high = jnp.asarray(self.obs_high, jnp.float32)
+        e = self.table(bucketize(obs, low, high, self.n_buckets, self.mode))
+        return e.reshape(*obs.shape[:-1], -1)
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        """(..., N + 1, 2) -> (..., M n_e), the rows flattened in order (the paper's e_t)."""
+        e = self.rows(obs)
+        return e.reshape(*e.shape[:-2], -1)

@@ -25,6 +25,7 @@ import os
 import shutil
 import tempfile
 import tomllib
+from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -178,6 +179,22 @@ def check_compatible(meta: dict[str, Any], expected: dict[str, Any]) -> None:
             same = have == want
         if not same:
             raise ValueError(f"checkpoint field {field}={have!r} does not match this run's {field}={want!r}")
+
+
+def network_spaces(meta: Mapping[str, Any], size_independent: bool) -> dict[str, Any]:
+    """The fields of a run's metadata (or of an env's spaces, in the same names) that a policy's
+    parameters fit: the action space, N and the observation bounds (N + 1, 2). For a network whose
+    parameters fit every swarm size (``size_independent``: ``network.pooling="attention"``), the bounds
+    of the distinct agent rows and of the prober row replace N and the per-row bounds."""
+    out = {k: meta.get(k) for k in ("action_mode", "action_bins")}
+    if not size_independent:
+        return {"n_agents": meta.get("n_agents"), **out,
+                **{k: meta.get(k) for k in ("obs_low", "obs_high")}}
+    for k in ("obs_low", "obs_high"):
+        rows = np.asarray(meta[k], np.float32)
+        out[f"{k} (agent rows)"] = np.unique(rows[:-1], axis=0).tolist()
+        out[f"{k} (prober row)"] = rows[-1].tolist()
+    return out
 
 
 def restore_state(path: str, target: Any) -> Any:

@@ -22,6 +22,7 @@ from mjx_isli.networks.actor_critic import (
     init_params,
     initial_carry,
     make_network,
+    size_independent,
     to_env_action,
 )
 from mjx_isli.ppo import checkpoint
@@ -59,23 +60,30 @@ def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | 
     """The policy of the newest checkpoint in ``checkpoint_dir`` (or of that checkpoint folder) for ``env``.
 
     ``env`` is a project env (``make_env``, or a wrapper of one). ValueError, naming the field, if the
-    checkpoint was made for another swarm size, backend, action space or observation bounds.
+    checkpoint was made for another swarm size, backend, action space or observation bounds; a prober
+    whose network fits every swarm size (``network.pooling="attention"``) loads for any N whose agent and
+    prober rows have its bounds.
     ``transfer=True`` accepts a checkpoint of the other backend (point mass -> MJX and back: both backends
     share the observation and action spaces, which are still checked).
     """
     path = checkpoint.resolve_checkpoint(checkpoint_dir)
     meta = checkpoint.load_meta(path)
-    expected = {"n_agents": int(env.n_agents), "action_mode": env.action_mode,
-                "action_bins": int(env.action_bins),
-                "obs_low": np.asarray(env.obs_low).tolist(), "obs_high": np.asarray(env.obs_high).tolist()}
+    cfg = ppo_from_dict(meta["ppo"])
+    free = size_independent(cfg.network)
+    spaces = {"n_agents": int(env.n_agents), "action_mode": env.action_mode,
+              "action_bins": int(env.action_bins),
+              "obs_low": np.asarray(env.obs_low).tolist(), "obs_high": np.asarray(env.obs_high).tolist()}
+    expected = checkpoint.network_spaces(spaces, free)
     backend = getattr(env, "backend", None)
     if isinstance(backend, str) and not transfer:
         expected["backend"] = backend
-    checkpoint.check_compatible(meta, expected)
-    cfg = ppo_from_dict(meta["ppo"])
-    network = make_network(cfg.network, np.asarray(meta["obs_low"], np.float32),
-                           np.asarray(meta["obs_high"], np.float32), meta["action_mode"], meta["action_bins"])
-    target = jax.eval_shape(functools.partial(init_params, network, n_rows=meta["n_agents"] + 1),
+    checkpoint.check_compatible({**checkpoint.network_spaces(meta, free), "backend": meta.get("backend")},
+                                expected)
+    # the env's bounds: the checkpoint's (checked above), or for a size-independent network the same
+    # agent and prober rows for the env's N
+    network = make_network(cfg.network, np.asarray(env.obs_low, np.float32),
+                           np.asarray(env.obs_high, np.float32), meta["action_mode"], meta["action_bins"])
+    target = jax.eval_shape(functools.partial(init_params, network, n_rows=int(env.n_agents) + 1),
                             jax.random.PRNGKey(0))
     target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
     params = checkpoint.restore_params(path, target)

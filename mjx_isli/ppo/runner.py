@@ -21,7 +21,9 @@ import tqdm
 from jax.experimental import multihost_utils
 from tensorboardX import SummaryWriter
 
+from mjx_isli.networks.actor_critic import size_independent
 from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.config import ppo_from_dict
 from mjx_isli.ppo.train import RunnerState, Trainer, TrainState
 from mjx_isli.provenance import code_identity
 
@@ -49,10 +51,12 @@ def restore_runner(trainer: Trainer, path: str, meta: dict[str, Any]) -> RunnerS
     return checkpoint.restore_state(path, target)
 
 
-# Fields that a checkpoint must share with a run that starts from its parameters (``init_from``): the
-# network's input and output spaces. The backend, scenario and PPO settings may differ (fine-tuning a
-# point-mass prober on MJX); the network's shapes are checked leaf by leaf when the parameters load.
-INIT_FIELDS = ("n_agents", "action_mode", "action_bins", "obs_low", "obs_high")
+# A checkpoint must share with a run that starts from its parameters (``init_from``) the network's input
+# and output spaces (``checkpoint.network_spaces``: N too, unless the network fits every N) and its
+# pooling. The backend, scenario and PPO settings may differ (fine-tuning a point-mass prober on MJX, or
+# an attention-pooled one at another N); the network's shapes are checked leaf by leaf when the
+# parameters load.
+SPACE_FIELDS = ("n_agents", "action_mode", "action_bins", "obs_low", "obs_high")
 
 
 def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
@@ -62,17 +66,22 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
     Returns (runner, provenance) where provenance names the source (path, backend, env steps) for the
     new run's metadata; its ``steps_before`` adds up the env steps of the source's own sources, so that a
     chain of fine-tunes records every step that shaped the parameters (``lineage_env_steps``); None where
-    a link of the chain predates the field. ValueError naming the field if the checkpoint's spaces
-    differ from this run's.
+    a link of the chain predates the field. ValueError naming the field if the checkpoint's spaces or
+    pooling differ from this run's.
     """
     saved = checkpoint.load_meta(path)
-    checkpoint.check_compatible({k: saved.get(k) for k in INIT_FIELDS},
-                                {k: _jsonable(meta[k]) for k in INIT_FIELDS})
+    net = trainer.cfg.network
+    pooling = ppo_from_dict(saved["ppo"]).network.pooling
+    checkpoint.check_compatible(
+        {"ppo.network.pooling": pooling, **checkpoint.network_spaces(saved, size_independent(net))},
+        {"ppo.network.pooling": net.pooling,
+         **checkpoint.network_spaces({k: _jsonable(meta[k]) for k in SPACE_FIELDS}, size_independent(net))})
     params = checkpoint.restore_params(path, jax.device_get(runner.train.params))
     train = TrainState(params, trainer.optimizer.init(params))
     total = lineage_env_steps(saved)
     source = {"checkpoint": os.path.normpath(path), "backend": saved.get("backend"),
-              "env_steps": saved.get("env_steps"), "seed": saved.get("seed"),
+              "n_agents": saved.get("n_agents"), "env_steps": saved.get("env_steps"),
+              "seed": saved.get("seed"),
               "steps_before": None if total is None else total - saved["env_steps"]}
     return runner.replace(train=train), source
 

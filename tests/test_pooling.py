@@ -1,0 +1,135 @@
+"""Attention pooling: hand cases, agent-order invariance, one set of parameters for every swarm size, and
+loading and fine-tuning an attention-pooled prober at another N."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_isli.networks import ActorCritic, NetworkConfig, init_params, initial_carry, make_network
+from mjx_isli.networks.pooling import attention_pool
+from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.config import preset
+from mjx_isli.ppo.cue_env import CueEnv
+from mjx_isli.ppo.prober import load_prober
+from mjx_isli.ppo.runner import init_from_checkpoint, run_meta, run_training
+from mjx_isli.ppo.train import make_train
+
+NET = {"network.n_buckets": 16, "network.pooling": "attention", "network.token_dim": 8,
+       "network.n_queries": 2, "network.n_heads": 2}
+CFG = preset("smoke").with_overrides(NET)
+SMALL = CFG.network
+
+
+def _bounds(rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """Agent rows span [-2, 2], the prober row [-1, 1], as observation_bounds lays them out."""
+    low = np.full((rows, 2), -2.0, np.float32)
+    low[-1] = -1.0
+    return low, -low
+
+
+class FiveCueEnv(CueEnv):
+    n_agents = 5  # another swarm size, the same row bounds
+
+
+class WideArenaCueEnv(CueEnv):
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.obs_low = self.obs_low * 2  # another arena: the agent and prober rows span [-2, 2]
+        self.obs_high = self.obs_high * 2
+
+
+def test_attention_pool_hand_cases():
+    values = jnp.arange(12, dtype=jnp.float32).reshape(3, 2, 2)  # N = 3 agents, 2 heads of 2 features
+    keys = jnp.zeros((3, 2, 2))
+    # equal logits: each head's mean over the agents
+    out = attention_pool(jnp.ones((1, 2, 2)), keys, values)
+    np.testing.assert_allclose(out[0], values.mean(0), rtol=1e-6)
+    # a query that matches agent 2's key by a wide margin: that agent's values
+    keys = keys.at[2].set(30.0)
+    out = attention_pool(jnp.ones((1, 2, 2)), keys, values)
+    np.testing.assert_allclose(out[0], values[2], rtol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def policy():
+    low, high = _bounds(4)
+    net = make_network(SMALL, low, high, "discrete", 5)
+    return net, init_params(net, jax.random.PRNGKey(0), 4)
+
+
+def test_pooled_policy_ignores_agent_order(policy):
+    net, params = policy
+    obs = jax.random.uniform(jax.random.PRNGKey(1), (6, 2, 4, 2), minval=-2, maxval=2)
+    first = jnp.zeros((6, 2), bool).at[0].set(True)
+    carry = initial_carry(SMALL, 2)
+    apply = jax.jit(net.apply)
+    _, dist, value = apply(params, carry, obs, first)
+    _, dist_p, value_p = apply(params, carry, obs[:, :, jnp.array([2, 0, 1, 3])], first)  # prober row last
+    np.testing.assert_allclose(dist.logits, dist_p.logits, atol=1e-5)
+    np.testing.assert_allclose(value, value_p, atol=1e-5)
+    # the prober's row is not one of the agents: moving it changes the output
+    _, _, value_m = apply(params, carry, obs.at[..., 3, :].add(0.7), first)
+    assert np.abs(np.asarray(value_m - value)).max() > 1e-4
+
+
+def test_one_set_of_parameters_fits_every_swarm_size(policy):
+    net, params = policy
+    for rows in (2, 9):
+        other = make_network(SMALL, *_bounds(rows), "discrete", 5)
+        shapes = jax.tree.map(jnp.shape, init_params(other, jax.random.PRNGKey(2), rows))
+        assert shapes == jax.tree.map(jnp.shape, params)
+        obs = jax.random.uniform(jax.random.PRNGKey(rows), (3, rows, 2), minval=-2, maxval=2)
+        _, dist, value = other.apply(params, initial_carry(SMALL, 3), obs, jnp.ones(3, bool),
+                                     method=ActorCritic.step)
+        assert dist.logits.shape == (3, 2, 5) and np.isfinite(np.asarray(value)).all()
+    # two copies of every agent: the same softmax-weighted means
+    obs = jax.random.uniform(jax.random.PRNGKey(3), (3, 4, 2), minval=-2, maxval=2)
+    doubled = jnp.concatenate([obs[:, :3], obs[:, :3], obs[:, 3:]], axis=1)
+    wide = make_network(SMALL, *_bounds(7), "discrete", 5)
+    first, carry = jnp.ones(3, bool), initial_carry(SMALL, 3)
+    _, d1, v1 = net.apply(params, carry, obs, first, method=ActorCritic.step)
+    _, d2, v2 = wide.apply(params, carry, doubled, first, method=ActorCritic.step)
+    np.testing.assert_allclose(d1.logits, d2.logits, atol=1e-5)
+    np.testing.assert_allclose(v1, v2, atol=1e-5)
+
+
+def test_flattened_policy_does_not_fit_another_swarm_size():
+    flat = NetworkConfig(**{**SMALL.__dict__, "pooling": "flatten"})
+    shapes = [jax.tree.map(jnp.shape, init_params(make_network(flat, *_bounds(r), "discrete", 5),
+                                                  jax.random.PRNGKey(0), r)) for r in (4, 6)]
+    assert shapes[0] != shapes[1]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    env = CueEnv(length=6)
+    trainer = make_train(env, CFG, env.spec)
+    out = str(tmp_path_factory.mktemp("attention"))
+    runner = run_training(trainer, out, run_meta(trainer, "cue", None, seed=0), progress=False)
+    return out, runner
+
+
+def test_attention_prober_loads_and_fine_tunes_at_another_swarm_size(trained):
+    out, runner = trained
+    five = FiveCueEnv(length=6)
+    prober = load_prober(out, five)
+    for a, b in zip(jax.tree.leaves(prober.params), jax.tree.leaves(runner.train.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    state = five.reset(jax.random.split(jax.random.PRNGKey(0), 3))
+    _, action = prober.act(prober.init_carry(3), state.obs, jnp.ones(3, bool), state, jax.random.PRNGKey(1))
+    assert action.shape == (3, 2)
+    with pytest.raises(ValueError, match=r"obs_low \(agent rows\)"):
+        load_prober(out, WideArenaCueEnv(length=6))
+    # fine-tuning at N = 5 starts from the N = 2 parameters and records the source's N
+    trainer = make_train(five, CFG, five.spec)
+    meta = run_meta(trainer, "cue", None, seed=1)
+    started, source = init_from_checkpoint(trainer, trainer.init(jax.random.PRNGKey(1)), out, meta)
+    for a, b in zip(jax.tree.leaves(started.train.params), jax.tree.leaves(runner.train.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert source["n_agents"] == 2 and checkpoint.load_meta(out)["n_agents"] == 2
+    flat = preset("smoke").with_overrides({**NET, "network.pooling": "flatten"})
+    flat_trainer = make_train(five, flat, five.spec)
+    with pytest.raises(ValueError, match="pooling"):
+        init_from_checkpoint(flat_trainer, flat_trainer.init(jax.random.PRNGKey(1)), out,
+                             run_meta(flat_trainer, "cue", None, seed=1))
