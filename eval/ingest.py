@@ -6,6 +6,11 @@ writes models/NAME/{meta.json, params.msgpack, metrics.jsonl, MODEL_CARD.md} and
 eval/results/NAME/{summary_*.json, episodes_*.npz, train_<device>.log}. The summaries' "checkpoint"
 field (the device's scratch folder) becomes models/NAME, the path the table's commands use; nothing else
 is changed. The card lists the evaluations random, sampled, fixed leader, MJX transfer, in that order.
+
+A run that started from an earlier run of the same command (a curriculum: ``SPEC`` ``30:0::/tmp/run_n10_s0``)
+records that scratch folder as its source: ``--source NAME`` names the model that run was filed as
+(models/NAME), and meta.json's ``init_from.checkpoint`` becomes that path. Without it, such an archive is
+refused, so that no device path reaches models/.
 """
 
 from __future__ import annotations
@@ -29,8 +34,25 @@ def _slug(device: str) -> str:
     return re.sub(r"[^a-z0-9]+", "", device.lower().replace("nvidia", ""))
 
 
-def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
-    """Returns (model dir, results dir, the summary files written, the device's name)."""
+SCRATCH = re.compile(r"^/tmp/run_[A-Za-z0-9_]+/?$")  # gpu_sweep.sh's run folders on the device
+
+
+def _meta(data: bytes, source: str | None) -> bytes:
+    """meta.json with a scratch-folder source replaced by models/``source``; ValueError without one."""
+    meta = json.loads(data)
+    origin = (meta.get("init_from") or {}).get("checkpoint") or ""
+    if not SCRATCH.match(origin):
+        return data
+    if source is None:
+        raise ValueError(f"meta.json's init_from.checkpoint={origin!r} is a scratch folder of the device: "
+                         "pass --source NAME, the model that run was filed as")
+    meta["init_from"]["checkpoint"] = f"models/{source}"
+    return (json.dumps(meta, indent=2) + "\n").encode()
+
+
+def ingest(archive: str, name: str, source: str | None = None) -> tuple[str, str, list[str], str]:
+    """Returns (model dir, results dir, the summary files written, the device's name). ``source``: see the
+    module docstring."""
     model_dir = os.path.join(ROOT, "models", name)
     results_dir = os.path.join(ROOT, "eval", "results", name)
     os.makedirs(model_dir, exist_ok=True)
@@ -42,6 +64,8 @@ def ingest(archive: str, name: str) -> tuple[str, str, list[str], str]:
             if not member.isfile():
                 continue
             data = tar.extractfile(member).read()
+            if base == "meta.json":
+                data = _meta(data, source)
             if base in MODEL_FILES:
                 atomic_write(os.path.join(model_dir, base), lambda f, data=data: f.write(data), binary=True)
             elif base.startswith("summary_") and base.endswith(".json"):
@@ -72,8 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("archive")
     p.add_argument("name", help="the model's folder name, e.g. pointmass-n10")
     p.add_argument("--command", required=True, help="the training command, for the model card")
+    p.add_argument("--source", default=None, metavar="NAME",
+                   help="the model that this run's source (an earlier run of the same command) was filed as")
     args = p.parse_args(argv)
-    model_dir, _, summaries, device = ingest(args.archive, args.name)
+    model_dir, _, summaries, device = ingest(args.archive, args.name, args.source)
     rel = [os.path.relpath(x, ROOT) for x in (model_dir, *summaries)]  # the card quotes these paths
     card = [sys.executable, os.path.join("eval", "model_card.py"), rel[0], "--hardware", f"one {device}",
             "--command", args.command, "--eval", *rel[1:]]

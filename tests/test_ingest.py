@@ -5,6 +5,7 @@ import json
 import tarfile
 
 import numpy as np
+import pytest
 
 
 def _add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
@@ -34,3 +35,22 @@ def test_an_archive_is_filed_with_its_summaries_in_the_cards_order(repo_script, 
     assert np.load(f"{results_dir}/episodes_leader3.npz")["accuracy"].tolist() == [1.0, 1.0, 1.0]
     assert open(f"{model_dir}/params.msgpack", "rb").read() == b"\x80"
     assert "runs/pointmass-n6/ckpt_1" in open(f"{results_dir}/train_h10080gbhbm3.log").read()
+
+
+def test_a_curriculum_stage_names_its_source_model_not_the_device_folder(repo_script, tmp_path, monkeypatch):
+    ingest = repo_script("eval/ingest.py")
+    monkeypatch.setattr(ingest, "ROOT", str(tmp_path))
+    archive = tmp_path / "run_n30_s0_init.tar"
+    meta = {"n_agents": 30, "init_from": {"checkpoint": "/tmp/run_n10_s0", "n_agents": 10, "env_steps": 7}}
+    with tarfile.open(archive, "w") as tar:
+        _add(tar, "meta.json", json.dumps(meta).encode())
+    with pytest.raises(ValueError, match="init_from.checkpoint='/tmp/run_n10_s0'.*--source"):
+        ingest.ingest(str(archive), "pointmass-n30")
+    model_dir, *_ = ingest.ingest(str(archive), "pointmass-n30", source="pointmass-n10-attention")
+    saved = json.load(open(f"{model_dir}/meta.json"))
+    assert saved["init_from"] == dict(meta["init_from"], checkpoint="models/pointmass-n10-attention")
+    in_place = dict(meta, init_from=dict(meta["init_from"], checkpoint="models/pointmass-n30"))
+    with tarfile.open(archive, "w") as tar:  # a fine-tune of a committed model: filed unchanged
+        _add(tar, "meta.json", json.dumps(in_place).encode())
+    ingest.ingest(str(archive), "pointmass-n30")
+    assert json.load(open(f"{model_dir}/meta.json")) == in_place
