@@ -76,8 +76,10 @@ def accuracy_vs_n() -> None:
             meta = json.load(f)
         if meta["seed"] != 0:  # one prober per N and architecture: seed 0 (Fig. 3 shows the second seed)
             continue
-        memory = meta["ppo"]["network"]["memory"]
-        label = "S5 prober (PPO)" if memory else "feed-forward prober (PPO)"
+        net = meta["ppo"]["network"]
+        label = "S5 prober (PPO)" if net["memory"] else "feed-forward prober (PPO)"
+        if net.get("pooling", "flatten") == "attention":  # a curriculum over N (RESULTS.md)
+            label = label.replace("prober", "prober, attention pooling")
         rows.setdefault(label, []).append((s["n_agents"], s["accuracy"], *s["accuracy_ci95"]))
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "pointmass_*_n*.json"))):
         with open(path) as f:

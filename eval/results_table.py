@@ -223,6 +223,47 @@ def misses() -> list[str]:
             "agent | wrong choice since |", "|" + " --- |" * 7, *rows, ""]
 
 
+def _model_meta(model: str) -> dict:
+    return _load("models", model, "meta.json") or {}
+
+
+def pooling() -> list[str]:
+    """The attention-pooled probers (network.pooling="attention", a network for every N) at the N they
+    were trained at and at others, beside the paper's flattened network at the same N."""
+    rows = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "models", "*", "meta.json"))):
+        model = os.path.basename(os.path.dirname(path))
+        meta = _model_meta(model)
+        if meta["ppo"]["network"].get("pooling", "flatten") != "attention":
+            continue
+        steps = lineage_env_steps(meta)
+        found = sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json")))
+        n = meta["n_agents"]
+        evals = [_load(os.path.relpath(f, ROOT)) for f in found]
+        for s in sorted(evals, key=lambda s, n=n: (s["n_agents"] != n, s["n_agents"], bool(s.get("sample")))):
+            flat_model = f"pointmass-n{s['n_agents']}"
+            flat = _load("eval", "results", flat_model, "summary_random.json")
+            flat_steps = lineage_env_steps(_model_meta(flat_model) or {"env_steps": 0})
+            flat_cell = f"{_acc(flat)} ({flat_steps / 1e6:.0f} M steps)" if flat_steps else _acc(flat)
+            device = s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
+            rows.append(f"| {model}{' (sampled)' if s.get('sample') else ''} | {meta['n_agents']} | "
+                        f"{s['n_agents']} | {'' if steps is None else f'{steps / 1e6:.0f} M'} | "
+                        f"{s['episodes']:,}, {device} | {_acc_ci(s)} | {flat_cell if flat else ''} |")
+    if not rows:
+        return []
+    return ["## Attention pooling: a curriculum over N, and one prober at every N (point mass)", "",
+            "Probers whose network pools the agents by attention (`--ppo network.pooling=attention`, "
+            "docs/PPO.md), so that its parameters fit every N: trained first at N = 10, then at N = 30 from "
+            "that prober (`train/gpu_sweep.sh`'s curriculum example). Steps: every env step behind the "
+            "parameters, over all stages. Each is evaluated at the N it was trained at (greedy, 10,000 "
+            "episodes, as in the table above) and, unchanged, at other N (greedy, 1,000 episodes on the "
+            "CPU: `isli eval --checkpoint models/NAME --n N --episodes 1000 --seed 0`). The last column is "
+            "the flattened prober trained at that N (the table above), greedy, with every env step behind "
+            "it.", "",
+            "| prober | trained at N | evaluated at N | steps | episodes, device | accuracy [95% CI] | "
+            "flattened prober of that N |", "|" + " --- |" * 7, *rows, ""]
+
+
 def memory() -> list[str]:
     """The S5 probers evaluated as trained and with their memory cleared every step
     (eval/memory_ablation.py, eval/ablations/memory_*.json)."""
@@ -261,7 +302,9 @@ def main() -> None:
                f"--episodes {s['episodes']} --seed {s['seed']}"
                + ("" if s.get("leader") is None else f" --leader {s['leader']}")
                + (" --transfer" if transfer else "") + (" --sample" if sample else ""))
-        label = model + (" (trained on point masses)" if transfer else "") + (" (sampled)" if sample else "")
+        trained_n = _model_meta(model).get("n_agents", s["n_agents"])
+        label = (model + (" (trained on point masses)" if transfer else "") + (" (sampled)" if sample else "")
+                 + (f" (trained at N = {trained_n})" if trained_n != s["n_agents"] else ""))
         rows.append(_row(s, label, cmd, _training(model), oracle))
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "*.json"))):
         with open(path) as f:
@@ -287,7 +330,7 @@ def main() -> None:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
-    lines += ["", *targets(oracle), *return_terms(), *misses(), *memory()]
+    lines += ["", *targets(oracle), *return_terms(), *misses(), *memory(), *pooling()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print("\n".join(lines))
 
