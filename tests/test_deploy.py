@@ -246,6 +246,24 @@ def test_numpy_policy_runs_without_jax(exported):
     assert json.loads(res.stdout) == policy.step(c, obs, False)[1].tolist()
 
 
+def test_attention_pooled_policy_runs_without_jax_at_another_swarm_size(pooled, tmp_path):
+    path = str(tmp_path / "pooled.npz")
+    np.savez(path, **pooled[2])
+    code = ("import sys, json; sys.modules['jax'] = None; sys.modules['flax'] = None\n"
+            "import numpy as np\n"
+            "from mjx_isli.deploy import NumpyPolicy\n"
+            f"p = NumpyPolicy.load({path!r})\n"
+            "obs = np.linspace(-1.5, 1.5, 24).reshape(12, 2)\n"  # N = 11
+            "c, a = p.step(p.reset(), obs, True)\n"
+            "assert 'jax' not in [m.split('.')[0] for m in sys.modules if sys.modules[m] is not None]\n"
+            "print(json.dumps(a.tolist()))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert res.returncode == 0, res.stderr
+    policy = NumpyPolicy.load(path)
+    obs = np.linspace(-1.5, 1.5, 24).reshape(12, 2)
+    assert json.loads(res.stdout) == policy.step(policy.reset(), obs, True)[1].tolist()
+
+
 @pytest.mark.parametrize("obs_shape", [(6, 2), (8, 2), (1, 7, 2), (7, 3)])
 def test_bad_observation_names_the_field(exported, obs_shape):
     """A flattened policy takes the exported N only."""
