@@ -1,6 +1,8 @@
 """Attention pooling: hand cases, agent-order invariance, one set of parameters for every swarm size, and
 loading and fine-tuning an attention-pooled prober at another N."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -55,7 +57,7 @@ def test_attention_pool_hand_cases():
 def policy():
     low, high = _bounds(4)
     net = make_network(SMALL, low, high, "discrete", 5)
-    return net, init_params(net, jax.random.PRNGKey(0), 4)
+    return net, jax.jit(lambda k: init_params(net, k, 4))(jax.random.PRNGKey(0))
 
 
 def test_pooled_policy_ignores_agent_order(policy):
@@ -73,31 +75,37 @@ def test_pooled_policy_ignores_agent_order(policy):
     assert np.abs(np.asarray(value_m - value)).max() > 1e-4
 
 
+def _step(network):
+    """The network's one-step form, jitted: (params, carry, obs (B, N + 1, 2), first (B,))."""
+    return jax.jit(functools.partial(network.apply, method=ActorCritic.step))
+
+
 def test_one_set_of_parameters_fits_every_swarm_size(policy):
     net, params = policy
     for rows in (2, 9):
         other = make_network(SMALL, *_bounds(rows), "discrete", 5)
-        shapes = jax.tree.map(jnp.shape, init_params(other, jax.random.PRNGKey(2), rows))
-        assert shapes == jax.tree.map(jnp.shape, params)
+        shapes = jax.eval_shape(lambda k, other=other, rows=rows: init_params(other, k, rows),
+                                jax.random.PRNGKey(2))
+        assert jax.tree.map(jnp.shape, shapes) == jax.tree.map(jnp.shape, params)
         obs = jax.random.uniform(jax.random.PRNGKey(rows), (3, rows, 2), minval=-2, maxval=2)
-        _, dist, value = other.apply(params, initial_carry(SMALL, 3), obs, jnp.ones(3, bool),
-                                     method=ActorCritic.step)
+        _, dist, value = _step(other)(params, initial_carry(SMALL, 3), obs, jnp.ones(3, bool))
         assert dist.logits.shape == (3, 2, 5) and np.isfinite(np.asarray(value)).all()
     # two copies of every agent: the same softmax-weighted means
     obs = jax.random.uniform(jax.random.PRNGKey(3), (3, 4, 2), minval=-2, maxval=2)
     doubled = jnp.concatenate([obs[:, :3], obs[:, :3], obs[:, 3:]], axis=1)
     wide = make_network(SMALL, *_bounds(7), "discrete", 5)
     first, carry = jnp.ones(3, bool), initial_carry(SMALL, 3)
-    _, d1, v1 = net.apply(params, carry, obs, first, method=ActorCritic.step)
-    _, d2, v2 = wide.apply(params, carry, doubled, first, method=ActorCritic.step)
+    _, d1, v1 = _step(net)(params, carry, obs, first)
+    _, d2, v2 = _step(wide)(params, carry, doubled, first)
     np.testing.assert_allclose(d1.logits, d2.logits, atol=1e-5)
     np.testing.assert_allclose(v1, v2, atol=1e-5)
 
 
 def test_flattened_policy_does_not_fit_another_swarm_size():
     flat = NetworkConfig(**{**SMALL.__dict__, "pooling": "flatten"})
-    shapes = [jax.tree.map(jnp.shape, init_params(make_network(flat, *_bounds(r), "discrete", 5),
-                                                  jax.random.PRNGKey(0), r)) for r in (4, 6)]
+    shapes = [jax.tree.map(jnp.shape, jax.eval_shape(
+        lambda k, r=r: init_params(make_network(flat, *_bounds(r), "discrete", 5), k, r),
+        jax.random.PRNGKey(0))) for r in (4, 6)]
     assert shapes[0] != shapes[1]
 
 
