@@ -32,12 +32,10 @@ def _oracle_returns() -> dict[tuple[str, int], float]:
 
 
 def _training(model: str) -> str:
-    meta_path = os.path.join(ROOT, "models", model, "meta.json")
     log_path = os.path.join(ROOT, "models", model, "metrics.jsonl")
-    if not os.path.exists(meta_path):
+    meta = _model_meta(model)
+    if not meta:
         return ""
-    with open(meta_path) as f:
-        meta = json.load(f)
     wall = ""
     if os.path.exists(log_path):
         with open(log_path) as f:

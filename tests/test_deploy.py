@@ -225,43 +225,38 @@ def test_accel_and_velocity_command_follow_the_env(exported, env):
     assert np.isclose(top, cfg.prober.max_speed)  # the clip was reached and held
 
 
-def test_numpy_policy_runs_without_jax(exported):
-    path = exported["s5"][0]
+def _runs_without_jax(path: str, obs: np.ndarray, firsts: tuple[bool, ...]) -> None:
+    """The export at ``path`` stepped on ``obs`` (``firsts``: one step each) in a process where JAX and
+    Flax cannot be imported gives the last action that it gives here."""
     code = ("import sys, json; sys.modules['jax'] = None; sys.modules['flax'] = None\n"
             "import numpy as np\n"
             "from mjx_isli.deploy import NumpyPolicy\n"
             f"p = NumpyPolicy.load({path!r})\n"
+            f"obs = np.array({obs.tolist()!r})\n"
             "c = p.reset()\n"
-            "obs = np.zeros((7, 2)); obs[:6] = 0.3 * np.arange(12).reshape(6, 2) - 1.5\n"
-            "c, a = p.step(c, obs, True)\n"
-            "c, a = p.step(c, obs, False)\n"
+            f"for first in {list(firsts)!r}:\n"
+            "    c, a = p.step(c, obs, first)\n"
             "assert 'jax' not in [m.split('.')[0] for m in sys.modules if sys.modules[m] is not None]\n"
             "print(json.dumps(a.tolist()))\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert res.returncode == 0, res.stderr
     policy = NumpyPolicy.load(path)
+    carry = policy.reset()
+    for first in firsts:
+        carry, action = policy.step(carry, obs, first)
+    assert json.loads(res.stdout) == action.tolist()
+
+
+def test_numpy_policy_runs_without_jax(exported):
     obs = np.zeros((7, 2))
     obs[:6] = 0.3 * np.arange(12).reshape(6, 2) - 1.5
-    c, _ = policy.step(policy.reset(), obs, True)
-    assert json.loads(res.stdout) == policy.step(c, obs, False)[1].tolist()
+    _runs_without_jax(exported["s5"][0], obs, (True, False))
 
 
 def test_attention_pooled_policy_runs_without_jax_at_another_swarm_size(pooled, tmp_path):
     path = str(tmp_path / "pooled.npz")
     np.savez(path, **pooled[2])
-    code = ("import sys, json; sys.modules['jax'] = None; sys.modules['flax'] = None\n"
-            "import numpy as np\n"
-            "from mjx_isli.deploy import NumpyPolicy\n"
-            f"p = NumpyPolicy.load({path!r})\n"
-            "obs = np.linspace(-1.5, 1.5, 24).reshape(12, 2)\n"  # N = 11
-            "c, a = p.step(p.reset(), obs, True)\n"
-            "assert 'jax' not in [m.split('.')[0] for m in sys.modules if sys.modules[m] is not None]\n"
-            "print(json.dumps(a.tolist()))\n")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert res.returncode == 0, res.stderr
-    policy = NumpyPolicy.load(path)
-    obs = np.linspace(-1.5, 1.5, 24).reshape(12, 2)
-    assert json.loads(res.stdout) == policy.step(policy.reset(), obs, True)[1].tolist()
+    _runs_without_jax(path, np.linspace(-1.5, 1.5, 24).reshape(12, 2), (True,))  # N = 11
 
 
 @pytest.mark.parametrize("obs_shape", [(6, 2), (8, 2), (1, 7, 2), (7, 3)])
@@ -378,23 +373,15 @@ def test_cli_export_and_its_errors(tmp_path, capsys):
     assert len(err) == 1 and "--checkpoint" in err[0] and not (tmp_path / "x.npz").exists()
 
 
-def test_cli_export_names_an_attention_pooled_policy(pooled, tmp_path, capsys, monkeypatch):
-    """``isli export``'s line for an attention-pooled prober (the export itself stubbed: no such checkpoint
-    ships)."""
-    arrays = pooled[2]
-
-    def fake_export(checkpoint_dir, out_path):
-        np.savez(out_path, **arrays)
-        source = {"checkpoint": checkpoint_dir, "update": 3, "env_steps": 96, "backend": "pointmass"}
-        return {**json.loads(str(arrays["meta"])), "source": source}
-
-    monkeypatch.setattr(deploy, "export_policy", fake_export)
+def test_cli_export_names_an_attention_pooled_policy(tmp_path, capsys):
+    """``isli export`` of the shipped attention-pooled prober, run at another N."""
     out = tmp_path / "policy.npz"
-    assert main(["export", "--checkpoint", "unused", "--out", str(out)]) == 0
-    assert "S5, attention-pooled (any N) policy, N=6" in capsys.readouterr().out
+    model = os.path.join(ROOT, "models", "pointmass-n30-attention")
+    assert main(["export", "--checkpoint", model, "--out", str(out)]) == 0
+    assert "S5, attention-pooled (any N) policy, N=30" in capsys.readouterr().out
     policy = NumpyPolicy.load(str(out))
     carry, action = policy.step(policy.reset(), np.zeros((3, 2)), True)  # N = 2
-    assert action.shape == (2,) and len(carry) == 2
+    assert action.shape == (2,) and len(carry) == 5
 
 
 def test_bench_latency_reports_the_numpy_policy():
