@@ -40,7 +40,10 @@
 # 600-s limit during the sampled evaluation (the greedy one was in the archive), and 3.3 minutes on the
 # same machine still warm took 305 s. The limit is what device time is left when that is less than asked.
 # Run from the repo root with .whl carried (../shared/tools/device-wheels.sh); NO_WHEELS=1 PRESET=smoke
-# tries it on a CPU.
+# tries it on a CPU. The whole working tree travels with the wheels, within 64 MiB: first
+# `train/device_models.sh keep NAME ...` leaves in models/ only the probers the command reads (INIT,
+# TRANSFER), and `train/device_models.sh restore` brings the others back after it. A spec whose INIT is
+# its own run folder (30:0::/tmp/run_n30_s0_init) is refused unless RESUME=1: a fresh run clears it first.
 set -uo pipefail
 out=${1:?usage: train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]}
 minutes=${2:?usage: train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]}
@@ -68,6 +71,10 @@ for spec in "$@"; do
     if [[ $(realpath -m "$from") != $(realpath -m "$run") ]]; then
       rm -rf "$run" && mkdir -p "$run" && cp "$from/metrics.jsonl" "$run/"
     fi
+  elif [[ -n $from && $(realpath -m "$from") == $(realpath -m "$run") ]]; then
+    # a fresh run clears its folder first, which here is its own source: copy it, or RESUME=1 to continue it
+    echo "spec $spec: INIT $from is this spec's own run folder; copy it elsewhere first, or RESUME=1" >&2
+    exit 2
   else
     rm -rf "$run"
   fi
