@@ -13,7 +13,8 @@ Sections (``--sections``; all by default, run in this order):
   eval     wall time of ``rollout.make_runner`` over E full-length episodes with a baseline prober and a
            freshly initialised S5 prober, scaled to 10,000 episodes where fewer ran (``extrapolated``).
   latency  one greedy step of the paper-sized policy (``NetworkProber.policy_fn``), batch 1, on the CPU,
-           and of its numpy export (``deploy.NumpyPolicy``).
+           and of its numpy export (``deploy.NumpyPolicy``): the paper's flattened network at N = 6, and
+           (``latency_networks``) the attention-pooled one at N = 6 and 30.
   flops    XLA's count of FLOPs and bytes per env step (act step, PPO update, point-mass env step), the
            device's measured float32 (default precision) and bf16 matmul rates and copy bandwidth.
 
@@ -79,6 +80,7 @@ class Profile:
     eval_network: str  # the preset whose (fresh) network the S5 prober of the eval section has
     eval_repeats: int  # timed eval runs after the warm-up run
     latency_calls: int  # timed policy steps
+    latency_networks: tuple[tuple[str, int], ...]  # (pooling, N) of each policy the latency section times
     flops_batch: int  # batch at which the act and env steps are counted
     matmul_size: int  # n of the n x n x n matmuls that measure the device's matrix rate
     copy_mib: int  # MiB of the array whose copy measures the memory bandwidth
@@ -86,6 +88,9 @@ class Profile:
 
 
 _GPU_BATCHES = tuple(128 * 2**k for k in range(8))  # 128 .. 16384, doubling
+# the paper's flattened network at N = 6 (the target's row), and the attention-pooled one, whose cost grows
+# with N, at the smallest and largest N of the shipped probers
+_LATENCY_NETWORKS = (("flatten", 6), ("attention", 6), ("attention", 30))
 
 PROFILES: dict[str, Profile] = {
     "quick": Profile(n_agents=(6,), batch=(16, 64), mjx_batch=(8,), steps=32, mjx_steps=4, repeats=3,
@@ -93,19 +98,22 @@ PROFILES: dict[str, Profile] = {
                      train_backends=("pointmass",), train_updates=1, train_calls=2,
                      eval_backends=("pointmass",), eval_episodes=16, mjx_eval_episodes=4,
                      eval_policy="oracle", eval_network="smoke", eval_repeats=1, latency_calls=200,
-                     flops_batch=64, matmul_size=512, copy_mib=64, max_seconds=600.0),
+                     latency_networks=(("flatten", 6),), flops_batch=64, matmul_size=512, copy_mib=64,
+                     max_seconds=600.0),
     "cpu": Profile(n_agents=(6, 10, 20, 30), batch=(16, 64, 256, 1024), mjx_batch=(16, 64), steps=64,
                    mjx_steps=8, repeats=3, env_backends=("pointmass", "mjx"), mjc_steps=400,
                    presets=("smoke", "paper"), train_backends=("pointmass",), train_updates=1, train_calls=2,
                    eval_backends=("pointmass", "mjx"), eval_episodes=256, mjx_eval_episodes=16,
                    eval_policy="oracle", eval_network="paper", eval_repeats=1, latency_calls=2000,
-                   flops_batch=256, matmul_size=2048, copy_mib=256, max_seconds=3600.0),
+                   latency_networks=_LATENCY_NETWORKS, flops_batch=256, matmul_size=2048, copy_mib=256,
+                   max_seconds=3600.0),
     "gpu": Profile(n_agents=(6, 10, 20, 30), batch=_GPU_BATCHES, mjx_batch=_GPU_BATCHES, steps=256,
                    mjx_steps=16, repeats=5, env_backends=("pointmass", "mjx"), mjc_steps=500,
                    presets=("fast", "paper"), train_backends=("pointmass", "mjx"), train_updates=2,
                    train_calls=2, eval_backends=("pointmass", "mjx"), eval_episodes=EVAL_EPISODES_TARGET,
                    mjx_eval_episodes=2048, eval_policy="oracle", eval_network="paper", eval_repeats=2,
-                   latency_calls=2000, flops_batch=4096, matmul_size=8192, copy_mib=1024, max_seconds=240.0),
+                   latency_calls=2000, latency_networks=_LATENCY_NETWORKS, flops_batch=4096, matmul_size=8192,
+                   copy_mib=1024, max_seconds=240.0),
 }
 
 # The issue's targets (issue 6), for one H100: (key, description, comparison, limit).
@@ -296,13 +304,13 @@ def train_throughput(backend: str, preset_name: str, n: int, updates: int, calls
 
 # -- evaluation --------------------------------------------------------------------------------------
 
-def _fresh_network_prober(env: Any, preset_name: str):
+def _fresh_network_prober(env: Any, preset_name: str, pooling: str = "flatten"):
     from mjx_isli.networks.actor_critic import init_params, make_network, param_count
     from mjx_isli.ppo.config import preset
     from mjx_isli.ppo.prober import NetworkProber
 
-    network = make_network(preset(preset_name).network, env.obs_low, env.obs_high, env.action_mode,
-                           env.action_bins)
+    cfg = dataclasses.replace(preset(preset_name).network, pooling=pooling)
+    network = make_network(cfg, env.obs_low, env.obs_high, env.action_mode, env.action_bins)
     params = jax.jit(lambda k: init_params(network, k, env.n_agents + 1))(jax.random.PRNGKey(0))
     return NetworkProber(network, params, greedy=True, name=f"s5-{preset_name}-init"), param_count(params)
 
@@ -336,8 +344,10 @@ def eval_time(backend: str, n: int, prober_kind: str, episodes: int, repeats: in
 
 # -- latency -----------------------------------------------------------------------------------------
 
-def policy_latency(device: Any, calls: int, n: int = 6, network_preset: str = "paper") -> dict[str, Any]:
-    """One greedy step of a fresh ``network_preset`` policy, batch 1, on ``device``, the carry threaded
+def policy_latency(device: Any, calls: int, n: int = 6, network_preset: str = "paper",
+                   pooling: str = "flatten") -> dict[str, Any]:
+    """One greedy step of a fresh ``network_preset`` policy (its agents pooled by ``pooling``) for a swarm of
+    ``n``, batch 1, on ``device``, the carry threaded
     through the calls. ``device_resident``: inputs already on the device, the action waited for;
     ``numpy_io``: a numpy observation in and the action back as numpy (a controller's loop);
     ``numpy_deploy`` (CPU rows only: numpy runs on the host whatever ``device`` is): the same policy
@@ -348,7 +358,7 @@ def policy_latency(device: Any, calls: int, n: int = 6, network_preset: str = "p
 
     env = make_env(default_config(n))
     with jax.default_device(device):
-        prober, n_params = _fresh_network_prober(env, network_preset)
+        prober, n_params = _fresh_network_prober(env, network_preset, pooling)
         params = jax.device_put(prober.params, device)
         carry = jax.device_put(prober.init_carry(1), device)
     obs_np = np.asarray(env.reset(jax.random.PRNGKey(0)).obs)[None]
@@ -356,8 +366,8 @@ def policy_latency(device: Any, calls: int, n: int = 6, network_preset: str = "p
     first, later = jax.device_put(np.ones(1, bool), device), jax.device_put(np.zeros(1, bool), device)
     fn = jax.jit(prober.policy_fn)
     _, compile_s = _compile(fn, params, carry, obs, first)
-    out: dict[str, Any] = {"device": str(device), "network": network_preset, "params": n_params,
-                           "compile_s": compile_s, "calls": calls}
+    out: dict[str, Any] = {"device": str(device), "network": network_preset, "pooling": pooling,
+                           "params": n_params, "compile_s": compile_s, "calls": calls}
     def numpy_io(c, f):
         c, action = fn(params, c, obs_np, f)
         return c, np.asarray(action)
@@ -635,8 +645,11 @@ def _section_latency(sec: Section, p: Profile) -> None:
     if jax.default_backend() != "cpu":
         devices.append(jax.devices()[0])
     for d in devices:
-        sec.measure({"platform": d.platform}, lambda d=d: policy_latency(d, p.latency_calls),
-                    family="latency")
+        for pooling, n in p.latency_networks:
+            sec.measure({"platform": d.platform, "pooling": pooling, "n_agents": n},
+                        lambda d=d, pooling=pooling, n=n: policy_latency(d, p.latency_calls, n,
+                                                                         pooling=pooling),
+                        family="latency")
 
 
 def _section_flops(sec: Section, p: Profile) -> None:
@@ -703,10 +716,17 @@ def summarise(doc: dict[str, Any]) -> dict[str, Any]:
     s["train"] = train
     s["eval_s_per_10k_episodes"] = {f"{r['backend']}_{r['prober_kind']}": r["s_per_10k_episodes"]
                                     for r in _ok_rows(doc, "eval")}
-    lat = {r["platform"]: r["device_resident"]["median_ms"] for r in _ok_rows(doc, "latency")}
+    # keyed by platform, then "<pooling>_n<N>"; the target reads the paper's network at N = 6
+    lat: dict[str, dict[str, float]] = {}
+    numpy_lat: dict[str, dict[str, dict[str, float]]] = {}
+    for r in _ok_rows(doc, "latency"):
+        key = f"{r.get('pooling', 'flatten')}_n{r.get('n_agents', 6)}"
+        lat.setdefault(r["platform"], {})[key] = r["device_resident"]["median_ms"]
+        if "numpy_deploy" in r:
+            numpy_lat.setdefault(r["platform"], {})[key] = {k: r["numpy_deploy"][k]
+                                                            for k in ("median_ms", "p90_ms")}
     s["policy_step_ms"] = lat
-    s["policy_step_numpy_ms"] = {r["platform"]: {k: r["numpy_deploy"][k] for k in ("median_ms", "p90_ms")}
-                                 for r in _ok_rows(doc, "latency") if "numpy_deploy" in r}
+    s["policy_step_numpy_ms"] = numpy_lat
     s["policy_flops_per_env_step"] = {k: {"act": v["act"]["flops_per_env_step"],
                                           "update": v["update"]["flops_per_env_step"]}
                                       for k, v in policy.items()}
@@ -717,7 +737,7 @@ def summarise(doc: dict[str, Any]) -> dict[str, Any]:
         "eval_pointmass_10k_baseline": s["eval_s_per_10k_episodes"].get("pointmass_baseline"),
         "eval_mjx_10k_s5": s["eval_s_per_10k_episodes"].get("mjx_s5"),
         "mjx_n30_over_n6": max(ratio.values()) if ratio and (n_lo, n_hi) == (6, 30) else None,
-        "policy_step_cpu_ms": lat.get("cpu"),
+        "policy_step_cpu_ms": lat.get("cpu", {}).get("flatten_n6"),
     }
     s["targets"] = []
     for key, what, op, limit in TARGETS:
@@ -759,11 +779,13 @@ def table(doc: dict[str, Any]) -> str:
                      f"{_fmt(v['rollout_fraction'])} of the time, {_fmt(frac)} of f32 matmul rate")
     for key, v in s.get("eval_s_per_10k_episodes", {}).items():
         lines.append(f"  eval {key:18s} {_fmt(v):>7s} s per 10k x 1024 steps")
-    for key, v in s.get("policy_step_ms", {}).items():
-        lines.append(f"  policy step batch 1, {key}: {_fmt(v)} ms")
-    for key, v in s.get("policy_step_numpy_ms", {}).items():
-        lines.append(f"  policy step batch 1, numpy deploy ({key}): {_fmt(v['median_ms'])} ms "
-                     f"(p90 {_fmt(v['p90_ms'])})")
+    for platform_name, by_net in s.get("policy_step_ms", {}).items():
+        for net, v in by_net.items():
+            lines.append(f"  policy step batch 1, {net}, {platform_name}: {_fmt(v)} ms")
+    for platform_name, by_net in s.get("policy_step_numpy_ms", {}).items():
+        for net, v in by_net.items():
+            lines.append(f"  policy step batch 1, {net}, numpy deploy ({platform_name}): "
+                         f"{_fmt(v['median_ms'])} ms (p90 {_fmt(v['p90_ms'])})")
     for key, v in s.get("policy_flops_per_env_step", {}).items():
         lines.append(f"  FLOPs/env step {key}: act {_fmt(v['act'])}, update {_fmt(v['update'])}")
     for dtype, v in s.get("matmul_flop_per_s", {}).items():

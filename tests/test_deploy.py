@@ -394,5 +394,16 @@ def test_bench_latency_reports_the_numpy_policy():
     doc = {"device": {"device_kind": "cpu", "platform": "cpu", "device_count": 1}, "profile_name": "test",
            "sections": {"latency": {"status": "ok", "results": [{"platform": "cpu", **row}]}}}
     doc["summary"] = bench.summarise(doc)
-    assert doc["summary"]["policy_step_numpy_ms"]["cpu"]["median_ms"] == row["numpy_deploy"]["median_ms"]
-    assert "numpy deploy (cpu)" in bench.table(doc)
+    assert doc["summary"]["policy_step_numpy_ms"]["cpu"]["flatten_n6"]["median_ms"] == deploy["median_ms"]
+    assert "flatten_n6, numpy deploy (cpu)" in bench.table(doc)
+
+
+def test_bench_latency_of_an_attention_pooled_policy_at_another_n():
+    from mjx_isli import bench
+
+    row = bench.policy_latency(jax.devices("cpu")[0], calls=3, n=3, network_preset="smoke",
+                               pooling="attention")
+    assert row["pooling"] == "attention" and np.isfinite(row["numpy_deploy"]["median_ms"])
+    doc = {"device": {"device_kind": "cpu", "platform": "cpu", "device_count": 1}, "profile_name": "test",
+           "sections": {"latency": {"status": "ok", "results": [{"platform": "cpu", "n_agents": 3, **row}]}}}
+    assert set(bench.summarise(doc)["policy_step_ms"]["cpu"]) == {"attention_n3"}
