@@ -13,8 +13,13 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.ppo.runner import lineage_env_steps
-from mjx_isli.provenance import commit_with_checkpoint, commit_with_sources
+from mjx_isli.provenance import (
+    ROOT,
+    all_env_steps,
+    commit_with_checkpoint,
+    commit_with_sources,
+    lineage_env_steps,
+)
 
 
 def _jsonl(path: str) -> list[dict]:
@@ -56,7 +61,7 @@ def _updates(meta: dict) -> str:
             f"{fitted}")
 
 
-def _source_row(meta: dict) -> str:
+def _source_row(meta: dict, model_dir: str | None = None) -> str:
     """Where a fine-tune started. A source overwritten in place (``models/X`` fine-tuned into itself) is
     named by the commit that still holds it (``provenance.commit_with_checkpoint``)."""
     source = meta["init_from"]
@@ -65,7 +70,7 @@ def _source_row(meta: dict) -> str:
     other_n = source.get("n_agents") not in (None, meta["n_agents"])
     swarm = f"N = {source['n_agents']}, " if other_n else ""
     return (f"| fine-tuned from | {source['checkpoint']} ({source['backend']}, {swarm}"
-            f"{source['env_steps']:,} env steps{_in_all(meta)}{where}) |")
+            f"{source['env_steps']:,} env steps{_in_all(meta, model_dir)}{where}) |")
 
 
 def _pooling(net: dict) -> str:
@@ -76,9 +81,12 @@ def _pooling(net: dict) -> str:
             f"width {net['token_dim']}: fits every N)")
 
 
-def _in_all(meta: dict) -> str:
-    """For a fine-tune whose whole chain of sources is recorded: every env step behind the parameters."""
+def _in_all(meta: dict, model_dir: str | None = None) -> str:
+    """For a fine-tune whose whole chain of sources is known (recorded in ``meta`` or, for the model at
+    ``model_dir``, in git): every env step behind the parameters."""
     total = lineage_env_steps(meta)
+    if total is None and model_dir is not None:
+        total = all_env_steps(os.path.relpath(os.path.abspath(model_dir), ROOT))
     return "" if total is None else f"; {total:,} env steps in all"
 
 
@@ -103,7 +111,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| trained | {meta['env_steps']:,} env steps ({_updates(meta)}), seed {meta['seed']} |",
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
-        *([_source_row(meta)] if meta.get("init_from") else []),
+        *([_source_row(meta, model_dir)] if meta.get("init_from") else []),
         f"| package versions | {_versions(meta.get('versions', {}))} |",
         *([_code_row(c, commit_with_sources(c["source_sha256"]))] if (c := meta.get("code")) else []),
         f"| reproduce | `{command}` |",

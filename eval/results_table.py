@@ -13,7 +13,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.ppo.runner import lineage_env_steps
+from mjx_isli.provenance import all_env_steps
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_ROW = ("S5 + PPO, the paper (Bachoumas and Artemiadis 2025)", "point mass", 6, "RTX A5500", "0.957",
@@ -48,7 +48,7 @@ def _training(model: str) -> str:
         other_n = source.get("n_agents") not in (None, meta["n_agents"])  # a curriculum over N
         swarm = f" at N = {source['n_agents']}" if other_n else ""
         start = f" after {source['env_steps'] / 1e6:.1f} M of {name}{swarm}"
-        if (total := lineage_env_steps(meta)) is not None:  # the whole chain of fine-tunes is recorded
+        if (total := all_env_steps(f"models/{model}")) is not None:  # the whole chain of fine-tunes is known
             start += f", {total / 1e6:.1f} M in all"
     return f"{meta['env_steps'] / 1e6:.1f} M{wall}{start}"
 
@@ -248,14 +248,14 @@ def pooling() -> list[str]:
         meta = _model_meta(model)
         if meta["ppo"]["network"].get("pooling", "flatten") != "attention":
             continue
-        steps = lineage_env_steps(meta)
+        steps = all_env_steps(f"models/{model}")
         found = sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json")))
         n = meta["n_agents"]
         evals = [_load(os.path.relpath(f, ROOT)) for f in found]
         for s in sorted(evals, key=lambda s, n=n: (s["n_agents"] != n, s["n_agents"], bool(s.get("sample")))):
             flat_model = f"pointmass-n{s['n_agents']}"
             flat = _load("eval", "results", flat_model, "summary_random.json")
-            flat_steps = lineage_env_steps(_model_meta(flat_model) or {"env_steps": 0})
+            flat_steps = all_env_steps(f"models/{flat_model}") if _model_meta(flat_model) else None
             flat_cell = f"{_acc(flat)} ({flat_steps / 1e6:.0f} M steps)" if flat_steps else _acc(flat)
             device = s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
             rows.append(f"| {model}{' (sampled)' if s.get('sample') else ''} | {meta['n_agents']} | "

@@ -100,6 +100,52 @@ def code_identity() -> dict[str, Any]:
     return {"commit": head.stdout.strip(), "dirty": dirty, **source}
 
 
+def lineage_env_steps(meta: dict[str, Any]) -> int | None:
+    """Every env step behind a checkpoint's parameters: its own run's and, for a fine-tune, its source's
+    (``init_from``: the source's steps and the ``steps_before`` it recorded). None where that is not
+    known: a fine-tune whose record predates ``steps_before``, or one further back in its chain (git may
+    still hold it: ``all_env_steps``)."""
+    source = meta.get("init_from")
+    if not source:
+        return int(meta["env_steps"])
+    if source.get("steps_before") is None:
+        return None
+    return int(meta["env_steps"]) + int(source["env_steps"]) + int(source["steps_before"])
+
+
+def _earlier_version(model: str, meta: dict[str, Any], root: Path) -> tuple[str, dict[str, Any]] | None:
+    """(commit, meta.json) of the version of ``model`` that ``meta`` was fine-tuned from in place, where
+    git holds it; None for a run from scratch, a source kept elsewhere, or one that git does not hold."""
+    source = meta.get("init_from") or {}
+    if (source.get("checkpoint") or "").rstrip("/") != model:
+        return None
+    commit = commit_with_checkpoint(model, int(source["env_steps"]), root)
+    if commit is None:
+        return None
+    try:
+        return commit, json.loads(_git(root, "show", f"{commit}:{model}/meta.json"))
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return None
+
+
+def all_env_steps(model: str, root: Path = ROOT) -> int | None:
+    """Every env step behind the parameters of the shipped model at ``model`` (a folder relative to the
+    repository): ``lineage_env_steps`` of its record or, where a link of the chain predates
+    ``steps_before``, its earlier versions fine-tuned in place, read from git and summed. None where
+    neither knows."""
+    model = model.rstrip("/")
+    with open(root / model / "meta.json") as f:
+        meta = json.load(f)
+    newer = 0  # the own steps of the versions after ``meta``
+    while (known := lineage_env_steps(meta)) is None:
+        older = _earlier_version(model, meta, root)
+        if older is None:
+            return None
+        newer += int(meta["env_steps"])
+        meta = older[1]
+    return newer + known
+
+
 def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]:
     """The training log (``metrics.jsonl`` rows) of the shipped model at ``model`` (a folder relative to
     the repository) and, where it was fine-tuned in place from an earlier version of itself, those of the
@@ -112,12 +158,9 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
     with open(root / model / "metrics.jsonl") as f:
         stages = [[json.loads(line) for line in f if line.strip()]]
     steps = [int(meta["env_steps"])]
-    while (source := meta.get("init_from")) and (source.get("checkpoint") or "").rstrip("/") == model:
-        commit = commit_with_checkpoint(model, int(source["env_steps"]), root)
-        if commit is None:
-            break
+    while (older := _earlier_version(model, meta, root)) is not None:
+        commit, meta = older
         try:
-            meta = json.loads(_git(root, "show", f"{commit}:{model}/meta.json"))
             log = _git(root, "show", f"{commit}:{model}/metrics.jsonl").decode()
         except (OSError, subprocess.SubprocessError):
             break

@@ -101,9 +101,13 @@ def test_a_model_fine_tuned_in_place_has_the_logs_of_its_earlier_versions(tmp_pa
     stages = provenance.training_stages("models/m", tmp_path)
     assert [[r["env_steps"] for r in s] for s in stages] == [[50, 100], [120, 140], [155, 170]]
     assert [s[0]["episode_return"] for s in stages] == [-5.0, 2.0, 3.0]
+    # records from before steps_before (None here): the chain's steps summed from git instead
+    assert provenance.lineage_env_steps(json.loads((model / "meta.json").read_text())) is None
+    assert provenance.all_env_steps("models/m", tmp_path) == 170
     (model / "meta.json").write_text(json.dumps({"env_steps": 30, "init_from": {"checkpoint": "models/other",
                                                                                 "env_steps": 40}}))
     assert len(provenance.training_stages("models/m", tmp_path)) == 1  # a source kept elsewhere: one stage
+    assert provenance.all_env_steps("models/m", tmp_path) is None  # ... whose own steps are not recorded
 
 
 def test_a_card_names_attention_pooling_and_a_source_of_another_swarm_size(repo_script):

@@ -25,7 +25,7 @@ from mjx_isli.networks.actor_critic import size_independent
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import ppo_from_dict
 from mjx_isli.ppo.train import RunnerState, Trainer, TrainState
-from mjx_isli.provenance import code_identity
+from mjx_isli.provenance import code_identity, lineage_env_steps
 
 # Fields of a checkpoint's metadata that must match the run that resumes it.
 COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
@@ -84,18 +84,6 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
               "seed": saved.get("seed"),
               "steps_before": None if total is None else total - saved["env_steps"]}
     return runner.replace(train=train), source
-
-
-def lineage_env_steps(meta: dict[str, Any]) -> int | None:
-    """Every env step behind a checkpoint's parameters: its own run's and, for a fine-tune, its source's
-    (``init_from``: the source's steps and the ``steps_before`` it recorded). None where that is not
-    known: a fine-tune whose record predates ``steps_before``, or one further back in its chain."""
-    source = meta.get("init_from")
-    if not source:
-        return int(meta["env_steps"])
-    if source.get("steps_before") is None:
-        return None
-    return int(meta["env_steps"]) + int(source["env_steps"]) + int(source["steps_before"])
 
 
 def fitted_horizon(done: int, updates_per_call: int, call_wall_s: float, remaining_s: float,
