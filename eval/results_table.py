@@ -176,9 +176,9 @@ def targets(oracle: dict) -> list[str]:
 
 
 # (label, path parts) of the N = 6 point-mass S5 and feed-forward summaries the breakdown tables read:
-# greedy on 1,000 CPU episodes, sampled on 10,000
+# greedy and sampled, 10,000 CPU episodes each (seed 0)
 _N6_LEARNED = tuple((f"{m}, {mode}", ("eval", "results", m, f)) for m in ("pointmass-n6", "pointmass-n6-ff")
-                    for mode, f in (("greedy", "summary_cpu1000.json"), ("sampled", "summary_sampled.json")))
+                    for mode, f in (("greedy", "summary_cpu10000.json"), ("sampled", "summary_sampled.json")))
 
 
 def return_terms() -> list[str]:
