@@ -113,32 +113,40 @@ def lineage_env_steps(meta: dict[str, Any]) -> int | None:
     return int(meta["env_steps"]) + int(source["env_steps"]) + int(source["steps_before"])
 
 
-def _earlier_version(model: str, meta: dict[str, Any], root: Path) -> tuple[str, dict[str, Any]] | None:
-    """(commit, meta.json) of the version of ``model`` that ``meta`` was fine-tuned from in place, where
-    git holds it; None for a run from scratch, a source kept elsewhere, or one that git does not hold."""
+def _source_version(meta: dict[str, Any], root: Path) -> tuple[str, dict[str, Any]] | None:
+    """(commit, meta.json) of the checkpoint that ``meta`` was fine-tuned from (``init_from``: a folder
+    relative to the repository), in the newest commit that holds it with the steps it had then; None for a
+    run from scratch or a source that git does not hold."""
     source = meta.get("init_from") or {}
-    if (source.get("checkpoint") or "").rstrip("/") != model:
-        return None
-    commit = commit_with_checkpoint(model, int(source["env_steps"]), root)
+    path = (source.get("checkpoint") or "").rstrip("/")
+    commit = commit_with_checkpoint(path, int(source["env_steps"]), root) if path else None
     if commit is None:
         return None
     try:
-        return commit, json.loads(_git(root, "show", f"{commit}:{model}/meta.json"))
+        return commit, json.loads(_git(root, "show", f"{commit}:{path}/meta.json"))
     except (OSError, subprocess.SubprocessError, ValueError):
         return None
+
+
+def _earlier_version(model: str, meta: dict[str, Any], root: Path) -> tuple[str, dict[str, Any]] | None:
+    """``_source_version`` where ``meta`` was fine-tuned from ``model`` in place, else None."""
+    source = meta.get("init_from") or {}
+    if (source.get("checkpoint") or "").rstrip("/") != model:
+        return None
+    return _source_version(meta, root)
 
 
 def all_env_steps(model: str, root: Path = ROOT) -> int | None:
     """Every env step behind the parameters of the shipped model at ``model`` (a folder relative to the
     repository): ``lineage_env_steps`` of its record or, where a link of the chain predates
-    ``steps_before``, its earlier versions fine-tuned in place, read from git and summed. None where
-    neither knows."""
+    ``steps_before``, its sources (earlier versions of itself or other models), read from git and summed.
+    None where neither knows."""
     model = model.rstrip("/")
     with open(root / model / "meta.json") as f:
         meta = json.load(f)
     newer = 0  # the own steps of the versions after ``meta``
     while (known := lineage_env_steps(meta)) is None:
-        older = _earlier_version(model, meta, root)
+        older = _source_version(meta, root)
         if older is None:
             return None
         newer += int(meta["env_steps"])

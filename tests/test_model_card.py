@@ -108,6 +108,11 @@ def test_a_model_fine_tuned_in_place_has_the_logs_of_its_earlier_versions(tmp_pa
                                                                                 "env_steps": 40}}))
     assert len(provenance.training_stages("models/m", tmp_path)) == 1  # a source kept elsewhere: one stage
     assert provenance.all_env_steps("models/m", tmp_path) is None  # ... whose own steps are not recorded
+    (tmp_path / "models" / "other").mkdir()
+    (tmp_path / "models" / "other" / "meta.json").write_text(json.dumps({"env_steps": 40}))
+    _commit(tmp_path, "x = 0\n")
+    assert provenance.all_env_steps("models/m", tmp_path) == 70  # another model's version that git holds
+    assert len(provenance.training_stages("models/m", tmp_path)) == 1  # not a stage of this model's log
 
 
 def test_a_card_names_attention_pooling_and_a_source_of_another_swarm_size(repo_script):
