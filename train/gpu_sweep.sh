@@ -55,19 +55,21 @@ mkdir -p "$out"
 # its time limit during the evaluations still brings the trained prober back (a whole archive: each is
 # written beside it and then renamed)
 pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$out/run_$tag.tar"; }
-tag_of() { echo "n${n}_s${seed}${kind:+_$kind}${from:+_init}"; }
-for spec in "$@"; do  # before any training: a fresh run clears its folder, so it cannot be its own source
-  IFS=: read -r n seed kind from spec_minutes <<< "$spec"
+# SPEC -> n, seed, kind, from, spec_minutes and the run's tag
+parse_spec() {
+  IFS=: read -r n seed kind from spec_minutes <<< "$1"
   [[ $kind == mjx && -z $from ]] && from=${INIT:-}
-  if [[ -z ${RESUME:-} && -n $from && $(realpath -m "$from") == $(realpath -m "/tmp/run_$(tag_of)") ]]; then
+  tag=n${n}_s${seed}${kind:+_$kind}${from:+_init}
+}
+for spec in "$@"; do  # before any training: a fresh run clears its folder, so it cannot be its own source
+  parse_spec "$spec"
+  if [[ -z ${RESUME:-} && -n $from && $(realpath -m "$from") == $(realpath -m "/tmp/run_$tag") ]]; then
     echo "spec $spec: INIT $from is this spec's own run folder; copy it elsewhere first, or RESUME=1" >&2
     exit 2
   fi
 done
 for spec in "$@"; do
-  IFS=: read -r n seed kind from spec_minutes <<< "$spec"
-  [[ $kind == mjx && -z $from ]] && from=${INIT:-}
-  tag=$(tag_of)
+  parse_spec "$spec"
   ff=(); [[ $kind == ff ]] && ff=(--ff)
   backend=pointmass; [[ $kind == mjx ]] && backend=mjx
   init=(); [[ -n $from ]] && init=(--init "$from")
