@@ -181,15 +181,18 @@ def check_compatible(meta: dict[str, Any], expected: dict[str, Any]) -> None:
             raise ValueError(f"checkpoint field {field}={have!r} does not match this run's {field}={want!r}")
 
 
+# The metadata fields that a policy's parameters fit: N, the action space and the observation bounds.
+SPACE_FIELDS = ("n_agents", "action_mode", "action_bins", "obs_low", "obs_high")
+
+
 def network_spaces(meta: Mapping[str, Any], size_independent: bool) -> dict[str, Any]:
-    """The fields of a run's metadata (or of an env's spaces, in the same names) that a policy's
-    parameters fit: the action space, N and the observation bounds (N + 1, 2). For a network whose
-    parameters fit every swarm size (``size_independent``: ``network.pooling="attention"``), the bounds
-    of the distinct agent rows and of the prober row replace N and the per-row bounds."""
-    out = {k: meta.get(k) for k in ("action_mode", "action_bins")}
+    """The ``SPACE_FIELDS`` of a run's metadata (or of an env's spaces, in the same names): the action
+    space, N and the observation bounds (N + 1, 2). For a network whose parameters fit every swarm size
+    (``size_independent``: ``network.pooling="attention"``), the bounds of the distinct agent rows and of
+    the prober row replace N and the per-row bounds."""
     if not size_independent:
-        return {"n_agents": meta.get("n_agents"), **out,
-                **{k: meta.get(k) for k in ("obs_low", "obs_high")}}
+        return {k: meta.get(k) for k in SPACE_FIELDS}
+    out = {k: meta.get(k) for k in ("action_mode", "action_bins")}
     for k in ("obs_low", "obs_high"):
         rows = np.asarray(meta[k], np.float32)
         out[f"{k} (agent rows)"] = np.unique(rows[:-1], axis=0).tolist()

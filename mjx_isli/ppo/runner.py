@@ -51,14 +51,6 @@ def restore_runner(trainer: Trainer, path: str, meta: dict[str, Any]) -> RunnerS
     return checkpoint.restore_state(path, target)
 
 
-# A checkpoint must share with a run that starts from its parameters (``init_from``) the network's input
-# and output spaces (``checkpoint.network_spaces``: N too, unless the network fits every N) and its
-# pooling. The backend, scenario and PPO settings may differ (fine-tuning a point-mass prober on MJX, or
-# an attention-pooled one at another N); the network's shapes are checked leaf by leaf when the
-# parameters load.
-SPACE_FIELDS = ("n_agents", "action_mode", "action_bins", "obs_low", "obs_high")
-
-
 def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
                          meta: dict[str, Any]) -> tuple[RunnerState, dict[str, Any]]:
     """``runner`` with the network parameters of the checkpoint at ``path`` and a fresh optimiser state.
@@ -66,8 +58,10 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
     Returns (runner, provenance) where provenance names the source (path, backend, env steps) for the
     new run's metadata; its ``steps_before`` adds up the env steps of the source's own sources, so that a
     chain of fine-tunes records every step that shaped the parameters (``lineage_env_steps``); None where
-    a link of the chain predates the field. ValueError naming the field if the checkpoint's spaces or
-    pooling differ from this run's.
+    a link of the chain predates the field. ValueError naming the field if the checkpoint's spaces
+    (``checkpoint.network_spaces``: N too, unless the network fits every N) or pooling differ from this
+    run's; the backend, scenario and PPO settings may differ (a point-mass prober fine-tuned on MJX, or an
+    attention-pooled one at another N), and the parameters' shapes are checked leaf by leaf as they load.
     """
     saved = checkpoint.load_meta(path)
     net = trainer.cfg.network
@@ -75,7 +69,8 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
     checkpoint.check_compatible(
         {"ppo.network.pooling": pooling, **checkpoint.network_spaces(saved, size_independent(net))},
         {"ppo.network.pooling": net.pooling,
-         **checkpoint.network_spaces({k: _jsonable(meta[k]) for k in SPACE_FIELDS}, size_independent(net))})
+         **checkpoint.network_spaces({k: _jsonable(meta[k]) for k in checkpoint.SPACE_FIELDS},
+                                     size_independent(net))})
     params = checkpoint.restore_params(path, jax.device_get(runner.train.params))
     train = TrainState(params, trainer.optimizer.init(params))
     total = lineage_env_steps(saved)
