@@ -80,21 +80,24 @@ def commit_with_checkpoint(checkpoint: str, env_steps: int, root: Path = ROOT,
     return None
 
 
-def code_identity() -> dict[str, Any]:
-    """``commit`` and ``dirty`` (tracked files differ from it) of the checkout, None where git or .git is
-    not there, and ``source_sha256``."""
+def code_identity(root: Path = ROOT) -> dict[str, Any]:
+    """``commit`` and ``dirty`` (tracked files outside models/ differ from it) of the checkout, None where
+    git or .git is not there, and ``source_sha256`` (of this package's files).
+
+    models/ holds trained probers, not code: a GPU call's tree leaves out the probers the command does not
+    read (train/device_models.sh), and the prober a run starts from is recorded under ``init_from``."""
     source = {"source_sha256": source_sha256()}
     try:
-        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=ROOT, capture_output=True,
+        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=root, capture_output=True,
                              text=True, timeout=10)
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                               timeout=10)
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                                capture_output=True, text=True, timeout=10)
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                 ":(exclude)models"], cwd=root, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None, **source}
     # a copied tree (git archive) inside another checkout must not report that checkout's commit
-    if head.returncode or top.returncode or Path(top.stdout.strip()).resolve() != ROOT:
+    if head.returncode or top.returncode or Path(top.stdout.strip()).resolve() != Path(root).resolve():
         return {"commit": None, "dirty": None, **source}
     dirty = None if status.returncode else bool(status.stdout.strip())
     return {"commit": head.stdout.strip(), "dirty": dirty, **source}

@@ -127,3 +127,20 @@ def test_a_card_names_attention_pooling_and_a_source_of_another_swarm_size(repo_
     assert "(pointmass, N = 10, 7 env steps; 12 env steps in all)" in model_card._source_row(meta)
     same = dict(meta, n_agents=10)
     assert "N = " not in model_card._source_row(same)
+
+
+def test_a_tree_without_some_probers_is_not_local_changes(tmp_path):
+    """train/device_models.sh leaves out of a GPU call's tree the probers it does not read: the code is
+    still the commit's, so the card must not say "with local changes"; any other change says it."""
+    subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
+    (tmp_path / "models" / "other").mkdir(parents=True)
+    (tmp_path / "models" / "other" / "meta.json").write_text("{}\n")
+    (tmp_path / "pkg").mkdir()
+    head = _commit(tmp_path, "x = 1\n")
+    assert provenance.code_identity(tmp_path) | {"source_sha256": None} == {
+        "commit": head, "dirty": False, "source_sha256": None}
+    (tmp_path / "models" / "other" / "meta.json").unlink()
+    assert provenance.code_identity(tmp_path)["dirty"] is False
+    (tmp_path / "pkg" / "a.py").write_text("x = 2\n")
+    assert provenance.code_identity(tmp_path)["dirty"] is True
+    assert provenance.code_identity(tmp_path / "pkg")["commit"] is None  # not the top of its checkout

@@ -8,8 +8,8 @@
 #
 # Only committed probers are removed (git holds them), so `keep` refuses while models/ has changes that are
 # not committed. `restore` checks out only the files missing from the working tree, so a prober that
-# eval/ingest.py rewrote in the meantime keeps its new files. The GPU copy's model cards then read "with
-# local changes": the removed folders.
+# eval/ingest.py rewrote in the meantime keeps its new files. The removed folders do not make the GPU
+# copy's runs read "with local changes": provenance.code_identity leaves models/ out.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 usage() { sed -n 6,7p "$0" | sed 's/^#   /usage: /' >&2; exit 2; }
