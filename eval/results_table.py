@@ -61,7 +61,7 @@ def _row(s: dict, prober: str, command: str, training: str, oracle: dict) -> tup
     tti = s["time_to_identification_s"]
     median = _median(s) if "time_to_identification_median_s" in s else ""
     leader = "" if s.get("leader") is None else f" (leader {s['leader']})"
-    device = s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
+    device = _device(s)
     return (prober + leader, s["backend"], s["n_agents"], device,
             f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]", f"{s['return_mean']:.0f}", ratio,
             f"{tti:.1f} s" if tti is not None else "", median, training, f"`{command}`")
@@ -79,6 +79,10 @@ def _load(*parts: str) -> dict | None:
         return None
     with open(path) as f:
         return json.load(f)
+
+
+def _device(s: dict) -> str:
+    return s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
 
 
 def _acc(s: dict | None) -> str:
@@ -145,8 +149,23 @@ def targets(oracle: dict) -> list[str]:
         measured = f"{_acc_ci(s)} ({model}){sampled_note(sampled)}" if s else ""
         add(f"point mass N = {n}: accuracy >= 0.90", measured, s["accuracy"] >= 0.90 if s else None)
     if s5 and ff:
+        # the two GPU summaries may come from different cards; the CPU pair plays the same episodes on the
+        # same machine
+        # and a second seed's episodes, pooled with the first's: how far the gap is from noise
+        s5_10k, ff_10k, s5_s1, ff_s1 = (_load("eval", "results", m, f)
+                                        for f in ("summary_cpu10000.json", "summary_cpu10000_seed1.json")
+                                        for m in ("pointmass-n6", "pointmass-n6-ff"))
+
+        def pooled(a: dict, b: dict) -> str:
+            hits = a["accuracy"] * a["episodes"] + b["accuracy"] * b["episodes"]
+            return f"{hits / (a['episodes'] + b['episodes']):.4f}"
+
         add("S5 beats feed-forward (N = 6): accuracy",
-            f"{_acc(s5)} vs {_acc(ff)}"
+            f"{_acc(s5)} vs {_acc(ff)} ({_device(s5)} vs {_device(ff)})"
+            + (f"; the same 10,000 episodes on a CPU {_acc(s5_10k)} vs {_acc(ff_10k)}" if s5_10k and ff_10k
+               else "")
+            + (f"; seed 1's 10,000 {_acc(s5_s1)} vs {_acc(ff_s1)}, both seeds {pooled(s5_10k, s5_s1)} vs "
+               f"{pooled(ff_10k, ff_s1)}" if s5_10k and ff_10k and s5_s1 and ff_s1 else "")
             + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else ""),
             s5["accuracy"] > ff["accuracy"])
         add("S5 beats feed-forward (N = 6): time to identification",
@@ -257,7 +276,7 @@ def pooling() -> list[str]:
             flat = _load("eval", "results", flat_model, "summary_random.json")
             flat_steps = all_env_steps(f"models/{flat_model}") if _model_meta(flat_model) else None
             flat_cell = f"{_acc(flat)} ({flat_steps / 1e6:.0f} M steps)" if flat_steps else _acc(flat)
-            device = s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
+            device = _device(s)
             rows.append(f"| {model}{' (sampled)' if s.get('sample') else ''} | {meta['n_agents']} | "
                         f"{s['n_agents']} | {'' if steps is None else f'{steps / 1e6:.0f} M'} | "
                         f"{s['episodes']:,}, {device} | {_acc_ci(s)} | {flat_cell if flat else ''} |")
