@@ -149,9 +149,8 @@ def targets(oracle: dict) -> list[str]:
         measured = f"{_acc_ci(s)} ({model}){sampled_note(sampled)}" if s else ""
         add(f"point mass N = {n}: accuracy >= 0.90", measured, s["accuracy"] >= 0.90 if s else None)
     if s5 and ff:
-        # the two GPU summaries may come from different cards; the CPU pair plays the same episodes on the
-        # same machine
-        # and a second seed's episodes, pooled with the first's: how far the gap is from noise
+        # the two GPU summaries may come from different cards: beside them, the same 10,000 episodes on one
+        # CPU, and a second seed's 10,000 pooled with them (how far the gap is from noise)
         s5_10k, ff_10k, s5_s1, ff_s1 = (_load("eval", "results", m, f)
                                         for f in ("summary_cpu10000.json", "summary_cpu10000_seed1.json")
                                         for m in ("pointmass-n6", "pointmass-n6-ff"))
