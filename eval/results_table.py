@@ -108,6 +108,22 @@ def _best_s5(n: int) -> str | None:
     return max(scored)[1] if scored else None
 
 
+PAIRED = ("eval", "results", "pointmass-n6", "paired_pointmass-n6-ff_cpu.json")
+
+
+def _paired_note() -> str:
+    """The S5 and feed-forward probers on the very same episodes (eval/paired.py): the episodes that only one
+    of them identifies, and the exact McNemar p-value of the gap; empty without that file."""
+    p = _load(*PAIRED)
+    if not p:
+        return ""
+    pool, seeds = p["pooled"], ", ".join(p["seeds"])
+    return (f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}), identified "
+            f"by the S5 alone {pool['only_first']}, by the feed-forward alone {pool['only_second']}: exact "
+            f"McNemar p = {pool['mcnemar_exact_p']:.2f} (`python eval/paired.py {' '.join(p['checkpoints'])} "
+            f"{pool['episodes'] // len(p['seeds'])} {' '.join(p['seeds'])} {'/'.join(PAIRED)}`)")
+
+
 def targets(oracle: dict) -> list[str]:
     """Issue 5's targets, each with the measured figure it is judged on (computed, not typed in).
 
@@ -165,7 +181,8 @@ def targets(oracle: dict) -> list[str]:
                else "")
             + (f"; seed 1's 10,000 {_acc(s5_s1)} vs {_acc(ff_s1)}, both seeds {pooled(s5_10k, s5_s1)} vs "
                f"{pooled(ff_10k, ff_s1)}" if s5_10k and ff_10k and s5_s1 and ff_s1 else "")
-            + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else ""),
+            + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else "")
+            + _paired_note(),
             s5["accuracy"] > ff["accuracy"])
         add("S5 beats feed-forward (N = 6): time to identification",
             f"{s5['time_to_identification_s']:.1f} s vs {ff['time_to_identification_s']:.1f} s",

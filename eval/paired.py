@@ -1,0 +1,80 @@
+"""Two probers on the very same episodes: which episodes each identifies, and whether the gap in accuracy
+is more than chance (exact McNemar test on the episodes where they disagree).
+
+    python eval/paired.py models/pointmass-n6 models/pointmass-n6-ff 10000 0 1 \
+        eval/results/pointmass-n6/paired_pointmass-n6-ff_cpu.json
+
+For each seed, both checkpoints run ``isli eval --seed SEED``'s episodes (greedy actions) in the env of
+the first checkpoint's scenario; the second is loaded into that env, whose observation and action spaces
+it must share. An episode's initial state and leader come from the seed alone (rollout.py), so episode i
+is the same start for both; the script checks that the leaders match. Accuracies equal those of
+``isli eval`` with the same seed on the same device. Written: per seed and pooled over the seeds, both
+accuracies, the four paired counts (both, first only, second only, neither) and the two-sided exact
+McNemar p-value.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from mjx_isli.atomic import write_json
+from mjx_isli.config import from_dict
+from mjx_isli.env import make_env
+from mjx_isli.evaluate import evaluate
+from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.prober import load_prober
+from mjx_isli.stats import mcnemar_exact, wilson_interval
+
+
+def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray) -> dict[str, Any]:
+    """Per-episode identified flags of A and B (the same episodes) -> accuracies, paired counts, p."""
+    hit_a, hit_b = np.asarray(hit_a, bool), np.asarray(hit_b, bool)
+    if hit_a.shape != hit_b.shape or hit_a.ndim != 1:
+        raise ValueError(f"identified flags of shapes {hit_a.shape} and {hit_b.shape}: expected two equal "
+                         "1-D arrays")
+    n = int(hit_a.size)
+    only_a, only_b = int((hit_a & ~hit_b).sum()), int((~hit_a & hit_b).sum())
+    return {"episodes": n, "accuracy": [float(hit_a.mean()), float(hit_b.mean())],
+            "accuracy_ci95": [list(wilson_interval(int(hit_a.sum()), n)),
+                              list(wilson_interval(int(hit_b.sum()), n))],
+            "both": int((hit_a & hit_b).sum()), "only_first": only_a, "only_second": only_b,
+            "neither": int((~hit_a & ~hit_b).sum()), "mcnemar_exact_p": mcnemar_exact(only_a, only_b)}
+
+
+def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str) -> dict[str, Any]:
+    meta = checkpoint.load_meta(checkpoint.resolve_checkpoint(first))
+    env = make_env(from_dict(meta["scenario"]), backend=meta["backend"])
+    probers = [load_prober(checkpoint.require_checkpoint(c), env) for c in (first, second)]
+    out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
+                           "greedy": True, "seeds": {}}
+    hits: list[list[np.ndarray]] = [[], []]
+    for seed in seeds:
+        results = []
+        for prober in probers:
+            summary, result = evaluate(env, prober, episodes, seed=seed)
+            results.append(result)
+            out["device"], out["versions"] = summary["device"], summary["versions"]
+        if not np.array_equal(results[0]["leader"], results[1]["leader"]):
+            raise RuntimeError(f"seed {seed}: the two runs drew different leaders, so their episodes differ")
+        for h, r in zip(hits, results, strict=True):
+            h.append(r["identified"])
+        out["seeds"][str(seed)] = paired_counts(results[0]["identified"], results[1]["identified"])
+        print(seed, out["seeds"][str(seed)], flush=True)
+    out["pooled"] = paired_counts(np.concatenate(hits[0]), np.concatenate(hits[1]))
+    print("pooled", out["pooled"], flush=True)
+    write_json(out_path, out)
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("first", help="a checkpoint (its scenario sets the env)")
+    ap.add_argument("second", help="a checkpoint with the same observation and action spaces")
+    ap.add_argument("episodes", type=int, help="episodes per seed")
+    ap.add_argument("seeds", type=int, nargs="+", help="isli eval seeds")
+    ap.add_argument("out", help="the JSON file to write")
+    a = ap.parse_args()
+    main(a.first, a.second, a.episodes, a.seeds, a.out)
