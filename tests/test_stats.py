@@ -26,5 +26,6 @@ def test_mcnemar_exact_known_values():
     b, c = 60, 90
     approx = math.erfc(((abs(b - c) - 1) / math.sqrt(b + c)) / math.sqrt(2))
     assert mcnemar_exact(b, c) == pytest.approx(approx, rel=0.05)
+    assert mcnemar_exact(1500, 1500) == 1.0 and mcnemar_exact(0, 3000) == 0.0  # 2^3000 overflows a float
     with pytest.raises(ValueError, match="only_a=-1"):
         mcnemar_exact(-1, 3)
