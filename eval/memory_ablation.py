@@ -18,10 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_isli.atomic import write_json
-from mjx_isli.config import from_dict
-from mjx_isli.env import make_env
-from mjx_isli.evaluate import evaluate
-from mjx_isli.ppo import checkpoint
+from mjx_isli.evaluate import checkpoint_env, evaluate
 from mjx_isli.ppo.prober import NetworkProber, load_prober
 
 FIELDS = ("accuracy", "accuracy_ci95", "return_mean", "time_to_identification_s",
@@ -46,10 +43,9 @@ class Memoryless:
 
 
 def main(run: str, episodes: int, out_path: str) -> None:
-    meta = checkpoint.load_meta(checkpoint.resolve_checkpoint(run))
+    meta, env = checkpoint_env(run)
     if not meta["ppo"]["network"]["memory"]:
         raise SystemExit(f"{run} is a feed-forward prober: it has no memory to clear")
-    env = make_env(from_dict(meta["scenario"]), backend=meta["backend"])
     trained = load_prober(run, env)
     out: dict[str, Any] = {"checkpoint": run, "episodes": episodes, "seed": SEED, "greedy": True}
     for name, prober in (("as_trained", trained), ("memory_cleared", Memoryless(trained))):

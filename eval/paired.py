@@ -21,9 +21,7 @@ from typing import Any
 import numpy as np
 
 from mjx_isli.atomic import write_json
-from mjx_isli.config import from_dict
-from mjx_isli.env import make_env
-from mjx_isli.evaluate import evaluate
+from mjx_isli.evaluate import checkpoint_env, evaluate
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.prober import load_prober
 from mjx_isli.stats import mcnemar_exact, wilson_interval
@@ -45,8 +43,7 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray) -> dict[str, Any]:
 
 
 def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str) -> dict[str, Any]:
-    meta = checkpoint.load_meta(checkpoint.resolve_checkpoint(first))
-    env = make_env(from_dict(meta["scenario"]), backend=meta["backend"])
+    _, env = checkpoint_env(first)
     probers = [load_prober(checkpoint.require_checkpoint(c), env) for c in (first, second)]
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
                            "greedy": True, "seeds": {}}

@@ -14,11 +14,8 @@ import sys
 import jax
 
 from mjx_isli.atomic import write_json
-from mjx_isli.config import from_dict
-from mjx_isli.env import make_env
-from mjx_isli.evaluate import evaluate
+from mjx_isli.evaluate import checkpoint_env, evaluate
 from mjx_isli.networks.actor_critic import init_params, make_network
-from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import ppo_from_dict
 from mjx_isli.ppo.prober import NetworkProber, load_prober
 
@@ -28,8 +25,7 @@ EVAL_SEED = 123  # episodes drawn apart from training's seeds
 
 
 def main(run: str, episodes: int, out_path: str) -> None:
-    meta = checkpoint.load_meta(run)
-    env = make_env(from_dict(meta["scenario"]), backend=meta["backend"])
+    meta, env = checkpoint_env(run)
     network = make_network(ppo_from_dict(meta["ppo"]).network, env.obs_low, env.obs_high, env.action_mode,
                            env.action_bins)
     fresh = init_params(network, jax.random.PRNGKey(meta["seed"]), n_rows=env.n_agents + 1)

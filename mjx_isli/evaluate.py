@@ -38,6 +38,16 @@ def device_info() -> dict[str, Any]:
             "process_count": jax.process_count()}
 
 
+def checkpoint_env(path: str) -> tuple[dict[str, Any], IsliEnv]:
+    """The metadata of the checkpoint at ``path`` (a checkpoint folder, or a run folder: its newest) and an
+    env of its own scenario and backend, the one it was trained in."""
+    from mjx_isli.config import from_dict
+    from mjx_isli.ppo.checkpoint import load_meta
+
+    meta = load_meta(path)
+    return meta, make_env(from_dict(meta["scenario"]), backend=meta["backend"])
+
+
 def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False,
                 transfer: bool = False):
     """A baseline by name, or the trained policy of a checkpoint (greedy unless ``sample``; ``transfer``:

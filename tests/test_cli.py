@@ -48,3 +48,15 @@ def test_swarm_size_and_backend_default_to_the_checkpoints():
     with pytest.raises(ValueError, match="--checkpoint"):
         scenario_from_args(argparse.Namespace(checkpoint=model + "-missing", n=None, backend=None,
                                               leader=None, set=None))
+
+
+def test_checkpoint_env_is_the_checkpoints_own():
+    """evaluate.checkpoint_env, the env the eval/ scripts run a checkpoint in: its scenario and backend."""
+    import os
+
+    from mjx_isli.evaluate import checkpoint_env
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    meta, env = checkpoint_env(os.path.join(root, "models", "mjx-n6"))
+    assert (meta["backend"], meta["n_agents"]) == ("mjx", 6)
+    assert (env.backend, env.n_agents) == ("mjx", 6) and env.cfg.to_dict() == meta["scenario"]
