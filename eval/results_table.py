@@ -118,10 +118,12 @@ def _paired_note() -> str:
     if not p:
         return ""
     pool, seeds = p["pooled"], ", ".join(p["seeds"])
-    return (f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}), identified "
-            f"by the S5 alone {pool['only_first']}, by the feed-forward alone {pool['only_second']}: exact "
-            f"McNemar p = {pool['mcnemar_exact_p']:.2f} (`python eval/paired.py {' '.join(p['checkpoints'])} "
-            f"{pool['episodes'] // len(p['seeds'])} {' '.join(p['seeds'])} {'/'.join(PAIRED)}`)")
+    acc = " vs ".join(f"{a:.4f}" for a in pool["accuracy"])
+    command = (f"python eval/paired.py {' '.join(p['checkpoints'])} {pool['episodes'] // len(p['seeds'])} "
+               f"{' '.join(p['seeds'])} {'/'.join(PAIRED)}")
+    return (f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}): {acc}, "
+            f"identified by the S5 alone {pool['only_first']}, by the feed-forward alone "
+            f"{pool['only_second']}: exact McNemar p = {pool['mcnemar_exact_p']:.2f} (`{command}`)")
 
 
 def targets(oracle: dict) -> list[str]:
@@ -166,21 +168,15 @@ def targets(oracle: dict) -> list[str]:
         add(f"point mass N = {n}: accuracy >= 0.90", measured, s["accuracy"] >= 0.90 if s else None)
     if s5 and ff:
         # the two GPU summaries may come from different cards: beside them, the same 10,000 episodes on one
-        # CPU, and a second seed's 10,000 pooled with them (how far the gap is from noise)
+        # CPU, a second seed's 10,000, and both seeds' episodes paired (how far the gap is from noise)
         s5_10k, ff_10k, s5_s1, ff_s1 = (_load("eval", "results", m, f)
                                         for f in ("summary_cpu10000.json", "summary_cpu10000_seed1.json")
                                         for m in ("pointmass-n6", "pointmass-n6-ff"))
-
-        def pooled(a: dict, b: dict) -> str:
-            hits = a["accuracy"] * a["episodes"] + b["accuracy"] * b["episodes"]
-            return f"{hits / (a['episodes'] + b['episodes']):.4f}"
-
         add("S5 beats feed-forward (N = 6): accuracy",
             f"{_acc(s5)} vs {_acc(ff)} ({_device(s5)} vs {_device(ff)})"
             + (f"; the same 10,000 episodes on a CPU {_acc(s5_10k)} vs {_acc(ff_10k)}" if s5_10k and ff_10k
                else "")
-            + (f"; seed 1's 10,000 {_acc(s5_s1)} vs {_acc(ff_s1)}, both seeds {pooled(s5_10k, s5_s1)} vs "
-               f"{pooled(ff_10k, ff_s1)}" if s5_10k and ff_10k and s5_s1 and ff_s1 else "")
+            + (f"; seed 1's 10,000 {_acc(s5_s1)} vs {_acc(ff_s1)}" if s5_s1 and ff_s1 else "")
             + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else "")
             + _paired_note(),
             s5["accuracy"] > ff["accuracy"])
