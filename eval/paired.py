@@ -22,9 +22,8 @@ import jax
 import numpy as np
 
 from mjx_isli.atomic import write_json
-from mjx_isli.evaluate import checkpoint_env, device_info
+from mjx_isli.evaluate import checkpoint_env, device_info, make_prober
 from mjx_isli.ppo import checkpoint
-from mjx_isli.ppo.prober import load_prober
 from mjx_isli.rollout import make_runner
 from mjx_isli.stats import mcnemar_exact, wilson_interval
 
@@ -47,7 +46,7 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray) -> dict[str, Any]:
 def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str) -> dict[str, Any]:
     _, env = checkpoint_env(first)
     # one compiled rollout per prober, run for every seed with isli eval's keys (evaluate.evaluate)
-    runners = [make_runner(env, load_prober(checkpoint.require_checkpoint(c), env)) for c in (first, second)]
+    runners = [make_runner(env, make_prober(env, None, c)) for c in (first, second)]
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
                            "greedy": True, "device": device_info(), "versions": checkpoint.package_versions(),
                            "seeds": {}}
