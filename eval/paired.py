@@ -18,11 +18,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-import jax
 import numpy as np
 
 from mjx_isli.atomic import write_json
-from mjx_isli.evaluate import checkpoint_env, device_info, make_prober
+from mjx_isli.evaluate import checkpoint_env, device_info, evaluate, make_prober
 from mjx_isli.ppo import checkpoint
 from mjx_isli.rollout import make_runner
 from mjx_isli.stats import mcnemar_exact, wilson_interval
@@ -45,14 +44,15 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray) -> dict[str, Any]:
 
 def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str) -> dict[str, Any]:
     _, env = checkpoint_env(first)
-    # one compiled rollout per prober, run for every seed with isli eval's keys (evaluate.evaluate)
-    runners = [make_runner(env, make_prober(env, None, c)) for c in (first, second)]
+    probers = [make_prober(env, None, c) for c in (first, second)]
+    runners = [make_runner(env, p) for p in probers]  # one compiled rollout per prober, for every seed
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
                            "greedy": True, "device": device_info(), "versions": checkpoint.package_versions(),
                            "seeds": {}}
     hits: list[list[np.ndarray]] = [[], []]
     for seed in seeds:
-        results = [run(jax.random.PRNGKey(seed), episodes) for run in runners]
+        results = [evaluate(env, p, episodes, seed, runner=r)[1]
+                   for p, r in zip(probers, runners, strict=True)]
         if not np.array_equal(results[0]["leader"], results[1]["leader"]):
             raise RuntimeError(f"seed {seed}: the two runs drew different leaders, so their episodes differ")
         for h, r in zip(hits, results, strict=True):

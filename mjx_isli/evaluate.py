@@ -63,11 +63,17 @@ def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample
 
 
 def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64, record_belief: bool = False,
-             progress=None) -> tuple[dict, dict]:
-    """Run ``episodes`` episodes; returns (summary dict, per-episode result dict)."""
+             progress=None, runner=None) -> tuple[dict, dict]:
+    """Run ``episodes`` episodes; returns (summary dict, per-episode result dict).
+
+    ``runner``: ``make_runner(env, prober, ...)`` built once by a caller that evaluates several seeds
+    (eval/paired.py), so that it compiles once; without it, one is built here from ``chunk`` and
+    ``record_belief``. Episode i of a seed is the same start for every prober in the same env.
+    """
     if episodes < 1:
         raise ValueError(f"--episodes={episodes} is invalid: must be >= 1")
-    runner = make_runner(env, prober, chunk=chunk, record_belief=record_belief)
+    if runner is None:
+        runner = make_runner(env, prober, chunk=chunk, record_belief=record_belief)
     start = time.perf_counter()
     result = runner(jax.random.PRNGKey(seed), episodes, progress=progress)
     wall = time.perf_counter() - start
