@@ -108,22 +108,28 @@ def _best_s5(n: int) -> str | None:
     return max(scored)[1] if scored else None
 
 
-PAIRED = ("eval", "results", "pointmass-n6", "paired_pointmass-n6-ff_cpu.json")
+PAIRED = [("eval", "results", "pointmass-n6", f"paired_pointmass-n6-ff_{device}.json")
+          for device in ("cpu", "h200")]
 
 
 def _paired_note() -> str:
-    """The S5 and feed-forward probers on the very same episodes (eval/paired.py): the episodes that only one
-    of them identifies, and the exact McNemar p-value of the gap; empty without that file."""
-    p = _load(*PAIRED)
-    if not p:
-        return ""
-    pool, seeds = p["pooled"], ", ".join(p["seeds"])
-    acc = " vs ".join(f"{a:.4f}" for a in pool["accuracy"])
-    command = (f"python eval/paired.py {' '.join(p['checkpoints'])} {pool['episodes'] // len(p['seeds'])} "
-               f"{' '.join(p['seeds'])} {'/'.join(PAIRED)}")
-    return (f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}): {acc}, "
-            f"identified by the S5 alone {pool['only_first']}, by the feed-forward alone "
-            f"{pool['only_second']}: exact McNemar p = {pool['mcnemar_exact_p']:.2f} (`{command}`)")
+    """The S5 and feed-forward probers on the very same episodes (eval/paired.py), on each device that ran
+    them: the episodes that only one of them identifies, and the exact McNemar p-value of the gap; empty
+    where that file is missing."""
+    notes = []
+    for parts in PAIRED:
+        p = _load(*parts)
+        if not p:
+            continue
+        pool, seeds = p["pooled"], ", ".join(p["seeds"])
+        acc = " vs ".join(f"{a:.4f}" for a in pool["accuracy"])
+        per_seed = pool["episodes"] // len(p["seeds"])
+        command = (f"python eval/paired.py {' '.join(p['checkpoints'])} {per_seed} {' '.join(p['seeds'])} "
+                   f"{'/'.join(parts)}")
+        notes.append(f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}): "
+                     f"{acc}, identified by the S5 alone {pool['only_first']}, by the feed-forward alone "
+                     f"{pool['only_second']}: exact McNemar p = {pool['mcnemar_exact_p']:.2f} (`{command}`)")
+    return "".join(notes)
 
 
 def targets(oracle: dict) -> list[str]:
