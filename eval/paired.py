@@ -21,8 +21,7 @@ from typing import Any
 import numpy as np
 
 from mjx_isli.atomic import write_json
-from mjx_isli.evaluate import checkpoint_env, device_info, evaluate, make_prober
-from mjx_isli.ppo import checkpoint
+from mjx_isli.evaluate import checkpoint_env, evaluate, make_prober
 from mjx_isli.rollout import make_runner
 from mjx_isli.stats import mcnemar_exact, wilson_interval
 
@@ -47,18 +46,18 @@ def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str
     probers = [make_prober(env, None, c) for c in (first, second)]
     runners = [make_runner(env, p) for p in probers]  # one compiled rollout per prober, for every seed
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
-                           "greedy": True, "device": device_info(), "versions": checkpoint.package_versions(),
-                           "seeds": {}}
+                           "greedy": True, "seeds": {}}
     hits: list[list[np.ndarray]] = [[], []]
     for seed in seeds:
-        results = [evaluate(env, p, episodes, seed, runner=r)[1]
-                   for p, r in zip(probers, runners, strict=True)]
+        summaries, results = zip(*(evaluate(env, p, episodes, seed, runner=r)
+                                   for p, r in zip(probers, runners, strict=True)), strict=True)
         if not np.array_equal(results[0]["leader"], results[1]["leader"]):
             raise RuntimeError(f"seed {seed}: the two runs drew different leaders, so their episodes differ")
         for h, r in zip(hits, results, strict=True):
             h.append(r["identified"])
         out["seeds"][str(seed)] = paired_counts(results[0]["identified"], results[1]["identified"])
         print(seed, out["seeds"][str(seed)], flush=True)
+    out["device"], out["versions"] = summaries[0]["device"], summaries[0]["versions"]  # the same for all
     out["pooled"] = paired_counts(np.concatenate(hits[0]), np.concatenate(hits[1]))
     print("pooled", out["pooled"], flush=True)
     write_json(out_path, out)
