@@ -108,19 +108,15 @@ def _best_s5(n: int) -> str | None:
     return max(scored)[1] if scored else None
 
 
-PAIRED = [("eval", "results", "pointmass-n6", f"paired_pointmass-n6-ff_{device}.json")
-          for device in ("cpu", "h200")]
-
-
 def _paired_note() -> str:
     """The S5 and feed-forward probers on the very same episodes (eval/paired.py), on each device that ran
-    them: the episodes that only one of them identifies, and the exact McNemar p-value of the gap; empty
-    where that file is missing."""
+    them (eval/results/pointmass-n6/paired_pointmass-n6-ff_<device>.json): the episodes that only one of
+    them identifies, and the exact McNemar p-value of the gap; empty without such a file."""
     notes = []
-    for parts in PAIRED:
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "pointmass-n6",
+                                              "paired_pointmass-n6-ff_*.json"))):
+        parts = os.path.relpath(path, ROOT).split(os.sep)
         p = _load(*parts)
-        if not p:
-            continue
         pool, seeds = p["pooled"], ", ".join(p["seeds"])
         acc = " vs ".join(f"{a:.4f}" for a in pool["accuracy"])
         per_seed = pool["episodes"] // len(p["seeds"])
