@@ -83,6 +83,21 @@ def test_run_checkpoints_record_the_code_that_made_them(uninterrupted):
     assert code["commit"] is None or len(code["commit"]) == 40
 
 
+def test_training_log_carries_the_loss_diagnostics(trainer, uninterrupted):
+    out, _ = uninterrupted
+    with open(os.path.join(out, "metrics.jsonl")) as f:
+        lines = [json.loads(x) for x in f]
+    assert len(lines) == 2  # one per host call
+    spec = trainer.spec  # discrete, two axes of K bins: the entropy lies in [0, 2 log K]
+    assert spec.action_mode == "discrete"
+    bound = 2 * np.log(spec.action_bins)
+    for line in lines:
+        assert 0 < line["entropy"] <= bound + 1e-5
+        assert line["approx_kl"] >= 0 and 0 <= line["clip_fraction"] <= 1 and line["value_loss"] >= 0
+        assert np.isfinite(line["policy_loss"])
+    assert lines[0]["learning_rate"] > lines[1]["learning_rate"] > 0  # the linear decay, per call
+
+
 def test_keeps_the_newest_and_resaving_is_a_no_op(trainer, uninterrupted, tmp_path):
     _, runner = uninterrupted
     meta = run_meta(trainer, "cue", None, seed=3)

@@ -2,7 +2,8 @@
 
 Each host call runs ``updates_per_call`` PPO updates in one jitted scan (``Trainer.run``); between calls
 the host updates the progress bar (env steps, steps/s, return, accuracy, ETA), writes TensorBoard
-scalars under ``OUT/tb`` and one JSON line per call to ``OUT/metrics.jsonl`` (the plots read it), runs
+scalars under ``OUT/tb`` and one JSON line per call to ``OUT/metrics.jsonl`` (the plots read it; it
+carries the loss diagnostics too, so a GPU run that brings back only that file shows them), runs
 a greedy evaluation every ``eval_every`` calls and a checkpoint every ``checkpoint_every`` calls, at the
 end, and when the wall-clock budget runs out. A run resumed from a checkpoint continues exactly where it
 stopped: the checkpoint holds the whole RunnerState.
@@ -30,6 +31,8 @@ from mjx_isli.provenance import code_identity, lineage_env_steps
 # Fields of a checkpoint's metadata that must match the run that resumes it.
 COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
                         "obs_high", "scenario", "ppo")
+# ppo_loss's diagnostics that each metrics.jsonl line carries (policy sharpness, step size, value fit)
+DIAGNOSTICS = ("entropy", "approx_kl", "clip_fraction", "policy_loss", "value_loss")
 
 
 def run_meta(trainer: Trainer, backend: str, scenario: dict[str, Any] | None, seed: int) -> dict[str, Any]:
@@ -223,7 +226,11 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                     writer.add_scalar(f"eval/{name.removeprefix('eval_')}", float(v), done * spu)
                 postfix["eval_acc"] = f"{float(ev['eval_accuracy']):.3f}"
             line = {"env_steps": done * spu, "wall_s": before + time.monotonic() - start,
-                    "steps_per_second": len(metrics["loss"]) * spu / last_call}
+                    "steps_per_second": len(metrics["loss"]) * spu / last_call,
+                    # the loss diagnostics, means over the call's updates (TensorBoard has each update's);
+                    # the step size of its last gradient step
+                    **{k: float(np.mean(metrics[k])) for k in DIAGNOSTICS},
+                    "learning_rate": float(metrics["learning_rate"][-1])}
             if finished.any():
                 w = metrics["episodes"][finished]
                 line["episode_return"] = float(np.average(metrics["episode_return"][finished], weights=w))
