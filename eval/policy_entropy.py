@@ -1,6 +1,7 @@
 """How sharp is a trained prober's policy? The mean entropy of its action distribution per step, along
-greedy and along sampled trajectories, by quarter of the episode, for each checkpoint given, on the
-same episodes (the episode keys of ``isli eval --seed 0``), written as JSON.
+greedy and along sampled trajectories, by quarter of the episode, for each checkpoint given, from the
+same initial states and leaders as ``isli eval --seed 0`` (its sampling noise is drawn otherwise),
+written as JSON.
 
     python eval/policy_entropy.py 1000 eval/ablations/policy_entropy_n6.json models/pointmass-n6 \
         models/pointmass-n6-ff
@@ -62,11 +63,12 @@ def main(episodes: int, out_path: str, checkpoints: list[str]) -> None:
     out: dict[str, Any] = {"episodes": episodes, "seed": SEED, "device": device_info(), "probers": {}}
     for path in checkpoints:
         _, env = checkpoint_env(path)
+        greedy = load_prober(path, env, greedy=True)
+        if greedy.network.action_mode != "discrete":
+            raise SystemExit(f"{path}: continuous actions; the entropy bound here is for discrete heads")
+        sampled = NetworkProber(greedy.network, greedy.params, greedy=False, name=greedy.name)
         row: dict[str, Any] = {}
-        for mode, greedy in (("greedy", True), ("sampled", False)):
-            prober = load_prober(path, env, greedy=greedy)
-            if prober.network.action_mode != "discrete":
-                raise SystemExit(f"{path}: continuous actions; the entropy bound here is for discrete heads")
+        for mode, prober in (("greedy", greedy), ("sampled", sampled)):
             ent = entropy_by_step(env, prober, episodes)
             row[mode] = {"mean": float(ent.mean()), "by_quarter": by_quarter(ent)}
         row["max_entropy"] = float(2 * np.log(env.action_bins))
