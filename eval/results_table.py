@@ -166,7 +166,11 @@ def targets(oracle: dict) -> list[str]:
     for n in (10, 20, 30):
         model = _best_s5(n)
         s, sampled = both(model) if model else (None, None)
-        measured = f"{_acc_ci(s)} ({model}){sampled_note(sampled)}" if s else ""
+        measured = f"{_acc_ci(s)} ({model}: {_training(model)}){sampled_note(sampled)}" if s else ""
+        if s and s["accuracy"] < 0.90:  # the issue asks for the figure with what limits it
+            measured += ("; what limits it: training under the device budget, in stages of one command "
+                         "(at most 10 minutes) that each restart the learning-rate schedule, each stage at "
+                         f"N = {n} gaining less than the one before (docs/PPO.md, \"A curriculum over N\")")
         add(f"point mass N = {n}: accuracy >= 0.90", measured, s["accuracy"] >= 0.90 if s else None)
     if s5 and ff:
         # the two GPU summaries may come from different cards: beside them, the same 10,000 episodes on one
