@@ -112,6 +112,21 @@ def test_learning_rate_is_optax_linear_schedule_over_the_horizon():
     np.testing.assert_allclose(half, SMOKE.lr_start + frac * (SMOKE.lr_end - SMOKE.lr_start), rtol=1e-6)
 
 
+def test_learning_rate_warmup_rises_linearly_then_follows_the_schedule():
+    steps = SMOKE.update_epochs * SMOKE.num_minibatches
+    warm = dataclasses.replace(SMOKE, lr_warmup_updates=1)
+    full = jnp.asarray(SMOKE.num_updates)
+    for g in range(steps):  # the first update: (g + 1) / steps of the schedule
+        np.testing.assert_allclose(ppo_train.learning_rate(warm, jnp.asarray(g), full),
+                                   (g + 1) / steps * ppo_train.learning_rate(SMOKE, jnp.asarray(g), full),
+                                   rtol=1e-6, err_msg=str(g))
+    for g in (steps, SMOKE.num_updates * steps - 1):  # after it, the schedule itself
+        np.testing.assert_allclose(ppo_train.learning_rate(warm, jnp.asarray(g), full),
+                                   ppo_train.learning_rate(SMOKE, jnp.asarray(g), full), rtol=1e-6)
+    with pytest.raises(ValueError, match="ppo.lr_warmup_updates"):
+        PPOConfig(lr_warmup_updates=-1)
+
+
 def test_presets_and_bad_values():
     paper = preset("paper")
     assert (paper.num_envs, paper.rollout_length, paper.total_steps) == (128, 512, 500_000_000)

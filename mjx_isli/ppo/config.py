@@ -33,6 +33,11 @@ class PPOConfig:
     gae_lambda: float = 0.95  # GAE lambda; paper
     lr_start: float = 5e-4  # Adam step size at the first gradient step; paper
     lr_end: float = 5e-6  # step size at the last gradient step, linear in between; paper
+    lr_warmup_updates: int = 0  # PPO updates over which the step size rises linearly from 0 to the
+    # schedule's (the schedule times min(1, (g + 1) / warm-up gradient steps)); 0 = the paper's schedule.
+    # Chosen here for fine-tuning (--init), where Adam starts afresh on converged parameters: its first
+    # steps move every coordinate by about the full step size whatever the gradient's noise (Liu et al.
+    # 2020, "On the variance of the adaptive learning rate and beyond", the reason for warm-up)
     clip_eps: float = 0.2  # PPO ratio clip; precursor
     update_epochs: int = 4  # passes over each rollout; precursor
     num_minibatches: int = 32  # minibatches per epoch, split along the env axis (whole sequences); precursor
@@ -81,6 +86,9 @@ def validate_ppo(cfg: PPOConfig) -> None:
         v = getattr(cfg, name)
         if not _positive_int(v):
             raise ValueError(f"ppo.{name}={v!r} is invalid: must be an integer >= 1")
+    warmup = cfg.lr_warmup_updates
+    if not (warmup == 0 and type(warmup) is int or _positive_int(warmup)):
+        raise ValueError(f"ppo.lr_warmup_updates={warmup!r} is invalid: must be an integer >= 0")
     for name in ("lr_start", "lr_end", "clip_eps", "max_grad_norm", "adam_eps", "reward_scaling"):
         v = getattr(cfg, name)
         if not isinstance(v, int | float) or not v > 0:

@@ -90,10 +90,16 @@ def learning_rate(cfg: PPOConfig, step: jax.Array, horizon: jax.Array) -> jax.Ar
     """The step size of gradient step ``step``: linear lr_start -> lr_end over the gradient steps of
     ``horizon`` updates (paper: 5e-4 -> 5e-6 over the run), lr_end after. ``horizon`` is the run's
     ``num_updates`` unless a time budget fitted it (``RunnerState.horizon``); the formula is
-    ``optax.linear_schedule``'s, so that with the full horizon the steps are the same."""
-    transition = jnp.maximum(horizon * (cfg.update_epochs * cfg.num_minibatches) - 1, 1)
+    ``optax.linear_schedule``'s, so that with the full horizon the steps are the same. With
+    ``cfg.lr_warmup_updates`` W > 0 it is multiplied by min(1, (step + 1) / (W gradient steps)): a linear
+    rise from near 0 that meets the schedule at the end of update W."""
+    per_update = cfg.update_epochs * cfg.num_minibatches
+    transition = jnp.maximum(horizon * per_update - 1, 1)
     frac = 1 - jnp.clip(step, 0, transition) / transition
-    return (cfg.lr_start - cfg.lr_end) * frac + cfg.lr_end
+    lr = (cfg.lr_start - cfg.lr_end) * frac + cfg.lr_end
+    if cfg.lr_warmup_updates:
+        lr = lr * jnp.minimum(1.0, (step + 1) / (cfg.lr_warmup_updates * per_update))
+    return lr
 
 
 def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
