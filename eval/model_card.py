@@ -13,6 +13,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
+from mjx_isli.ppo.config import PPOConfig
 from mjx_isli.provenance import (
     ROOT,
     all_env_steps,
@@ -44,6 +45,19 @@ def _code_row(code: dict, committed_in: str | None) -> str:
     same = f"; the package sources of commit {committed_in[:7]}" if proven else ""
     return (f"| code | git metadata: commit {commit}{changes}; package source SHA-256 "
             f"{code['source_sha256'][:16]}...{same} |")
+
+
+def _lr_extras(ppo: dict) -> str:
+    """The settings that a card of the paper's schedule leaves out, where a run changed them: the
+    learning-rate warm-up (``lr_warmup_updates``) and the entropy bonus (a PPO hyperparameter, the
+    precursor's 0.005; not a term of the paper's reward)."""
+    out = ""
+    if ppo.get("lr_warmup_updates", 0):
+        out += f", rising linearly from 0 over the first {ppo['lr_warmup_updates']} updates"
+    if ppo.get("ent_coef", PPOConfig.ent_coef) != PPOConfig.ent_coef:
+        out += (f"; entropy bonus {ppo['ent_coef']} (PPO's, not the paper's reward; default "
+                f"{PPOConfig.ent_coef})")
+    return out
 
 
 def _updates(meta: dict) -> str:
@@ -107,7 +121,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| policy | {'S5 (' + str(net['n_layers']) + ' blocks)' if net['memory'] else 'feed-forward'}, "
         f"embedding {net.get('embedding', 'grid')}{_pooling(net)}, {meta['action_mode']} actions |",
         f"| PPO | {ppo['num_envs']} envs x {ppo['rollout_length']} steps, "
-        f"lr {ppo['lr_start']} -> {ppo['lr_end']} over {ppo['total_steps']:,} steps |",
+        f"lr {ppo['lr_start']} -> {ppo['lr_end']} over {ppo['total_steps']:,} steps{_lr_extras(ppo)} |",
         f"| trained | {meta['env_steps']:,} env steps ({_updates(meta)}), seed {meta['seed']} |",
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",

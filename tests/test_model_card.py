@@ -129,6 +129,14 @@ def test_a_card_names_attention_pooling_and_a_source_of_another_swarm_size(repo_
     assert "N = " not in model_card._source_row(same)
 
 
+def test_a_card_names_a_warm_up_and_an_entropy_bonus_only_where_a_run_changed_them(repo_script):
+    model_card = repo_script("eval/model_card.py")
+    assert model_card._lr_extras({"ent_coef": 0.005}) == ""  # the shipped cards, as before
+    extras = model_card._lr_extras({"lr_warmup_updates": 32, "ent_coef": 0.0})
+    assert "rising linearly from 0 over the first 32 updates" in extras
+    assert "entropy bonus 0.0 (PPO's, not the paper's reward; default 0.005)" in extras
+
+
 def test_a_tree_without_some_probers_is_not_local_changes(tmp_path):
     """train/device_models.sh leaves out of a GPU call's tree the probers it does not read: the code is
     still the commit's, so the card must not say "with local changes"; any other change says it."""
