@@ -30,7 +30,9 @@
 # each point-mass run on the MJX backend as well (summary_mjx_transfer.json; about 80 s on an H100).
 # Optional, after the sweep: TRANSFER=CKPT evaluates a committed point-mass checkpoint on the MJX backend
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
-# TRAIN_ARGS adds flags to every fresh `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"). RESUME=1
+# TRAIN_ARGS adds flags to every fresh `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"; for a run
+# with an INIT, "--ppo lr_warmup_updates=32", which kept the fresh optimiser from undoing the source at
+# first on a CPU: docs/PPO.md, "A warm-up for fine-tunes"). RESUME=1
 # continues the run folder INIT (made with the same STEPS; a shipped model holds no optimiser or env
 # state) with its stored configs, e.g. an earlier command's /tmp/run_<tag> on a machine still warm:
 # one schedule over several commands, and metrics.jsonl holds every part. An MJX run is
