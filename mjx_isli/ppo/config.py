@@ -75,8 +75,8 @@ class PPOConfig:
         return dataclasses.asdict(self)
 
 
-def _positive_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+def _int_at_least(v: Any, minimum: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= minimum
 
 
 def validate_ppo(cfg: PPOConfig) -> None:
@@ -84,10 +84,9 @@ def validate_ppo(cfg: PPOConfig) -> None:
     for name in ("num_envs", "rollout_length", "total_steps", "update_epochs", "num_minibatches",
                  "updates_per_call", "eval_every", "eval_envs", "checkpoint_every"):
         v = getattr(cfg, name)
-        if not _positive_int(v):
+        if not _int_at_least(v, 1):
             raise ValueError(f"ppo.{name}={v!r} is invalid: must be an integer >= 1")
-    warmup = cfg.lr_warmup_updates
-    if not (warmup == 0 and type(warmup) is int or _positive_int(warmup)):
+    if not _int_at_least(warmup := cfg.lr_warmup_updates, 0):
         raise ValueError(f"ppo.lr_warmup_updates={warmup!r} is invalid: must be an integer >= 0")
     for name in ("lr_start", "lr_end", "clip_eps", "max_grad_norm", "adam_eps", "reward_scaling"):
         v = getattr(cfg, name)
