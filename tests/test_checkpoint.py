@@ -17,6 +17,7 @@ from mjx_isli.ppo.config import preset
 from mjx_isli.ppo.cue_env import CueEnv
 from mjx_isli.ppo.prober import load_prober
 from mjx_isli.ppo.runner import (
+    fine_tune_advice,
     fitted_horizon,
     init_from_checkpoint,
     lineage_env_steps,
@@ -135,7 +136,7 @@ def test_checkpoint_for_another_run_is_refused(trainer, uninterrupted):
                              run_meta(wide_trainer, "cue", None, seed=3))
 
 
-def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tmp_path):
+def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tmp_path, capsys):
     full_dir, full = uninterrupted
     meta = run_meta(trainer, "mjx", None, seed=4)  # another backend and seed: a transfer run
     fresh = trainer.init(jax.random.PRNGKey(4))
@@ -145,6 +146,7 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
     _assert_trees_equal(started.rollout, fresh.rollout)
     assert source["backend"] == "cue" and source["env_steps"] == CFG.num_updates * CFG.steps_per_update
     run_training(trainer, str(tmp_path), meta, max_seconds=0.0, progress=False, init_from=full_dir)
+    assert "warning: fine-tune without a learning-rate warm-up" in capsys.readouterr().err  # CFG has none
     saved = checkpoint.load_meta(str(tmp_path))
     assert saved["backend"] == "mjx" and saved["init_from"]["backend"] == "cue"
     resumed_dir = str(tmp_path / "resumed")  # continuing the fine-tune keeps its source
@@ -169,6 +171,17 @@ def test_fine_tune_starts_from_the_checkpoints_params(trainer, uninterrupted, tm
         assert json.loads(f.readline())["wall_s"] > saved["train_wall_s"]
     with pytest.raises(ValueError, match="exclude each other"):
         run_training(trainer, str(tmp_path), meta, resume=full_dir, init_from=full_dir, progress=False)
+
+
+def test_fine_tune_advice_names_a_missing_warmup_and_a_rate_too_high_for_fewer_envs():
+    source = preset("fast")  # 4,096 envs from lr 5e-4
+    quiet = source.with_overrides({"lr_warmup_updates": 32, "num_envs": 1024, "lr_start": 2e-4})
+    assert fine_tune_advice(source, quiet) == []  # under 5e-4 x sqrt(1/4): no warning
+    assert fine_tune_advice(source, quiet.with_overrides({"num_envs": 8192, "lr_start": 1e-3})) == []
+    (warmup,) = fine_tune_advice(source, quiet.with_overrides({"lr_warmup_updates": 0}))
+    assert "lr_warmup_updates=32" in warmup
+    (rate,) = fine_tune_advice(source, quiet.with_overrides({"num_envs": 256}))
+    assert "256 envs" in rate and "1.25e-04" in rate  # 5e-4 x sqrt(256 / 4096)
 
 
 def test_fitted_horizon_is_where_the_time_budget_ends():

@@ -57,6 +57,14 @@ mkdir -p "$out"
 # its time limit during the evaluations still brings the trained prober back (a whole archive: each is
 # written beside it and then renamed)
 pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$out/run_$tag.tar"; }
+# evaluate CHECKPOINT BACKEND DEST [FLAG ...]: EPISODES episodes, greedy unless a FLAG says otherwise, into
+# DEST/summary.json
+evaluate() {
+  local ckpt=$1 backend=$2 dest=$3
+  shift 3
+  python3 -m mjx_isli.cli eval --checkpoint "$ckpt" --backend "$backend" --episodes "$episodes" "$@" \
+    --no-progress --out "$dest" > /dev/null
+}
 # SPEC -> n, seed, kind, from, spec_minutes and the run's tag
 parse_spec() {
   IFS=: read -r n seed kind from spec_minutes <<< "$1"
@@ -105,8 +113,7 @@ for spec in "$@"; do
       leader*) extra=(--leader "$LEADER") ;;
       mjx_transfer) extra=(--transfer) eval_backend=mjx ;;
     esac
-    python3 -m mjx_isli.cli eval --checkpoint "$run" --backend "$eval_backend" --n "$n" --episodes "$episodes" \
-      "${extra[@]}" --no-progress --out "/tmp/eval_${tag}_$mode" > /dev/null 2>> "$keep/train.log" \
+    evaluate "$run" "$eval_backend" "/tmp/eval_${tag}_$mode" --n "$n" "${extra[@]}" 2>> "$keep/train.log" \
       && cp "/tmp/eval_${tag}_$mode/summary.json" "$keep/summary_$mode.json"
     [[ $mode == leader* ]] && cp "/tmp/eval_${tag}_$mode/episodes.npz" "$keep/episodes_$mode.npz"
     pack
@@ -115,8 +122,8 @@ for spec in "$@"; do
   grep -h '"accuracy"' "$keep"/summary_*.json
 done
 if [[ -n ${TRANSFER:-} ]]; then
-  python3 -m mjx_isli.cli eval --checkpoint "$TRANSFER" --transfer --backend mjx --episodes "$episodes" --no-progress \
-    --out /tmp/eval_transfer > /dev/null && cp /tmp/eval_transfer/summary.json "$out/transfer_mjx.json"
+  evaluate "$TRANSFER" mjx /tmp/eval_transfer --transfer \
+    && cp /tmp/eval_transfer/summary.json "$out/transfer_mjx.json"
   grep -h '"accuracy"\|wall' "$out/transfer_mjx.json" | head -5
 fi
 ls -l "$out"

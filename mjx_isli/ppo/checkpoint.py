@@ -185,6 +185,14 @@ def check_compatible(meta: dict[str, Any], expected: dict[str, Any]) -> None:
 SPACE_FIELDS = ("n_agents", "action_mode", "action_bins", "obs_low", "obs_high")
 
 
+def space_fields(spaces: Any) -> dict[str, Any]:
+    """The ``SPACE_FIELDS`` of an env or an env spec (anything with those attributes) as checkpoint
+    metadata stores them: JSON-ready, the bounds as nested lists."""
+    return {"n_agents": int(spaces.n_agents), "action_mode": spaces.action_mode,
+            "action_bins": int(spaces.action_bins), "obs_low": np.asarray(spaces.obs_low).tolist(),
+            "obs_high": np.asarray(spaces.obs_high).tolist()}
+
+
 def network_spaces(meta: Mapping[str, Any], size_independent: bool) -> dict[str, Any]:
     """The ``SPACE_FIELDS`` of a run's metadata (or of an env's spaces, in the same names): the action
     space, N and the observation bounds (N + 1, 2). For a network whose parameters fit every swarm size

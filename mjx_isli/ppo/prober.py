@@ -70,10 +70,7 @@ def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | 
     meta = checkpoint.load_meta(path)
     cfg = ppo_from_dict(meta["ppo"])
     free = size_independent(cfg.network)
-    spaces = {"n_agents": int(env.n_agents), "action_mode": env.action_mode,
-              "action_bins": int(env.action_bins),
-              "obs_low": np.asarray(env.obs_low).tolist(), "obs_high": np.asarray(env.obs_high).tolist()}
-    expected = checkpoint.network_spaces(spaces, free)
+    expected = checkpoint.network_spaces(checkpoint.space_fields(env), free)
     backend = getattr(env, "backend", None)
     if isinstance(backend, str) and not transfer:
         expected["backend"] = backend

@@ -12,7 +12,9 @@ stopped: the checkpoint holds the whole RunnerState.
 from __future__ import annotations
 
 import json
+import math
 import os
+import sys
 import time
 from typing import Any
 
@@ -24,7 +26,7 @@ from tensorboardX import SummaryWriter
 
 from mjx_isli.networks.actor_critic import size_independent
 from mjx_isli.ppo import checkpoint
-from mjx_isli.ppo.config import ppo_from_dict
+from mjx_isli.ppo.config import PPOConfig, ppo_from_dict
 from mjx_isli.ppo.train import RunnerState, Trainer, TrainState
 from mjx_isli.provenance import code_identity, lineage_env_steps
 
@@ -38,9 +40,7 @@ DIAGNOSTICS = ("entropy", "approx_kl", "clip_fraction", "policy_loss", "value_lo
 def run_meta(trainer: Trainer, backend: str, scenario: dict[str, Any] | None, seed: int) -> dict[str, Any]:
     """The static part of a run's checkpoint metadata."""
     spec = trainer.spec
-    return {"backend": backend, "n_agents": spec.n_agents, "action_mode": spec.action_mode,
-            "action_bins": spec.action_bins, "episode_length": spec.episode_length,
-            "obs_low": np.asarray(spec.obs_low).tolist(), "obs_high": np.asarray(spec.obs_high).tolist(),
+    return {"backend": backend, **checkpoint.space_fields(spec), "episode_length": spec.episode_length,
             "scenario": scenario, "ppo": trainer.cfg.to_dict(), "seed": int(seed)}
 
 
@@ -82,6 +82,31 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
               "seed": saved.get("seed"),
               "steps_before": None if total is None else total - saved["env_steps"]}
     return runner.replace(train=train), source
+
+
+def fine_tune_advice(source: PPOConfig, cfg: PPOConfig) -> list[str]:
+    """Warnings for a fine-tune (``--init``) of a source trained with ``source``'s PPO settings under
+    ``cfg``'s, from the CPU measurements in docs/PPO.md ("A warm-up for fine-tunes"; one seed each):
+
+    - no warm-up (``lr_warmup_updates=0``): Adam's fresh moments take full steps at once: fine-tuning
+      the shipped N = 6 prober at lr 1e-4 and 256 envs, its training return fell from about 1,100 to a
+      mean of 42 over host calls 4 to 12 (with 32 warm-up updates: 1,045);
+    - fewer envs than the source at a rate above the source's ``lr_start`` x sqrt(num_envs ratio) (the
+      square-root scaling rule for Adam: Malladi et al., "On the SDEs and Scaling Rules for Adaptive
+      Gradient Algorithms", NeurIPS 2022): at 256 envs against 4,096 the return fell again after the
+      warm-up near 8e-5, and held at a constant 1e-5.
+    """
+    out = []
+    if cfg.lr_warmup_updates == 0:
+        out.append("fine-tune without a learning-rate warm-up: with a fresh optimiser, the CPU fine-tune of "
+                   "docs/PPO.md fell from its source's return of about 1,100 to 42 at first; consider "
+                   "--ppo lr_warmup_updates=32")
+    scaled = source.lr_start * math.sqrt(cfg.num_envs / source.num_envs)
+    if cfg.num_envs < source.num_envs and cfg.lr_start > scaled:
+        out.append(f"fine-tune with {cfg.num_envs} envs, fewer than the source's {source.num_envs}, at "
+                   f"lr_start={cfg.lr_start:g}: the source's {source.lr_start:g} scaled by the square root "
+                   f"of the ratio is {scaled:.2e} (docs/PPO.md, \"A warm-up for fine-tunes\")")
+    return out
 
 
 def fitted_horizon(done: int, updates_per_call: int, call_wall_s: float, remaining_s: float,
@@ -164,6 +189,10 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         if init_from is not None:
             runner, source = init_from_checkpoint(trainer, runner, init_from, meta)
             meta = dict(meta, init_from=source)
+            if jax.process_index() == 0:
+                source_ppo = ppo_from_dict(checkpoint.load_meta(init_from)["ppo"])
+                for line in fine_tune_advice(source_ppo, cfg):
+                    print(f"warning: {line}", file=sys.stderr)
     # a restored state is on the host: placed as the trainer splits it (over every process's devices
     # under jax.distributed, where each process holds the same checkpoint data)
     runner = jax.device_put(runner, trainer.runner_sharding)
