@@ -145,14 +145,16 @@ def export_arrays(network: Any, params: Any, scenario: Any,
                   source: Mapping[str, Any]) -> dict[str, np.ndarray]:
     """What an export file holds, for an ``ActorCritic`` ``network`` with ``params`` acting in
     ``scenario`` (a ``ScenarioConfig``: the action-bin accelerations, speed clip and control step come
-    from it); ``source`` is stored as the metadata's ``source``. Needs JAX."""
+    from it); ``source`` is stored as the metadata's ``source``. Needs JAX. ValueError where a flattened
+    network's N is not the scenario's (an attention-pooled one acts at any N: its export records the N it
+    was built for, and the scenario's swarm size is not read)."""
     import jax
 
     from mjx_isli.actions import bin_values
 
     cfg = network.cfg
     n_agents = len(network.obs_low) - 1
-    if scenario.swarm.n_agents != n_agents:
+    if cfg.pooling != "attention" and scenario.swarm.n_agents != n_agents:
         raise ValueError(f"scenario swarm.n_agents={scenario.swarm.n_agents} does not match the network's "
                          f"{n_agents} observed agents")
     net = dataclasses.asdict(cfg)

@@ -157,6 +157,20 @@ def test_fresh_tiny_network_matches_in_both_action_modes(env, mode, embedding):
     _matches_jax(network, params, NumpyPolicy(export_arrays(network, params, env.cfg, {"checkpoint": None})))
 
 
+def test_export_takes_another_scenario_swarm_size_only_for_an_attention_pooled_network(env):
+    """The scenario gives the export its action bins, speed clip and control step; a flattened network
+    fits its own N only, an attention-pooled one any N."""
+    other = default_config(3)
+    flat = make_network(NetworkConfig(**TINY), env.obs_low, env.obs_high, "discrete", env.action_bins)
+    params = init_params(flat, jax.random.PRNGKey(3), env.n_agents + 1)
+    with pytest.raises(ValueError, match=r"swarm.n_agents=3 does not match the network's 6"):
+        export_arrays(flat, params, other, {"checkpoint": None})
+    pooled = make_network(NetworkConfig(**POOLED), env.obs_low, env.obs_high, "discrete", env.action_bins)
+    params = init_params(pooled, jax.random.PRNGKey(3), env.n_agents + 1)
+    arrays = export_arrays(pooled, params, other, {"checkpoint": None})
+    assert json.loads(str(arrays["meta"]))["n_agents"] == 6 and NumpyPolicy(arrays).any_n
+
+
 def _pooled(env, memory: bool = True, embedding: str = "grid", mode: str = "discrete", seed: int = 4):
     """A fresh attention-pooled small network for ``env``'s N, its params and its export."""
     cfg = NetworkConfig(**{**POOLED, "memory": memory, "embedding": embedding})

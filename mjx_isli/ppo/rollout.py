@@ -42,6 +42,12 @@ class Transition:
     episode_whole: jax.Array  # (T, B) float32, 1 if the finished episode ran from step 0 (not staggered)
 
 
+def choose_action(dist: Any, key: jax.Array, greedy: bool) -> jax.Array:
+    """The action of a policy step's distribution: its mode (argmax per head / the Gaussian's mean) where
+    ``greedy``, else a sample drawn with ``key``."""
+    return dist.mode() if greedy else dist.sample(key)
+
+
 def policy_step(network: ActorCritic, params: Any, carry: Any, obs: jax.Array, first: jax.Array,
                 key: jax.Array, greedy: bool) -> tuple[Any, jax.Array, jax.Array, jax.Array]:
     """One policy step for B envs, a pure function of (params, carry, obs, first, key).
@@ -53,7 +59,7 @@ def policy_step(network: ActorCritic, params: Any, carry: Any, obs: jax.Array, f
       value (B,) float32. ``to_env_action`` turns the action into what ``env.step`` takes.
     """
     carry, dist, value = network.apply(params, carry, obs, first, method=ActorCritic.step)
-    action = dist.mode() if greedy else dist.sample(key)
+    action = choose_action(dist, key, greedy)
     return carry, action, dist.log_prob(action), value
 
 
