@@ -96,6 +96,8 @@ def test_training_log_carries_the_loss_diagnostics(trainer, uninterrupted):
         assert 0 < line["entropy"] <= bound + 1e-5
         assert line["approx_kl"] >= 0 and 0 <= line["clip_fraction"] <= 1 and line["value_loss"] >= 0
         assert np.isfinite(line["policy_loss"])
+        # CueEnv episodes of 6 steps end in every call: the training means say how many they average
+        assert line["episodes"] > 0 and 0 <= line["accuracy"] <= 1
     assert lines[0]["learning_rate"] > lines[1]["learning_rate"] > 0  # the linear decay, per call
 
 

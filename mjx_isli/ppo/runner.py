@@ -264,6 +264,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                 w = metrics["episodes"][finished]
                 line["episode_return"] = float(np.average(metrics["episode_return"][finished], weights=w))
                 line["accuracy"] = float(np.average(metrics["accuracy"][finished], weights=w))
+                line["episodes"] = int(w.sum())  # how many whole episodes those two are means of
             if "eval_acc" in postfix and (call % cfg.eval_every == 0 or done == cfg.num_updates):
                 line.update({f"eval_{k.removeprefix('eval_')}": float(v) for k, v in ev.items()})
             jsonl.write(json.dumps(line) + "\n")
