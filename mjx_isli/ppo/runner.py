@@ -65,15 +65,20 @@ def init_from_checkpoint(trainer: Trainer, runner: RunnerState, path: str,
     (``checkpoint.network_spaces``: N too, unless the network fits every N) or pooling differ from this
     run's; the backend, scenario and PPO settings may differ (a point-mass prober fine-tuned on MJX, or an
     attention-pooled one at another N), and the parameters' shapes are checked leaf by leaf as they load.
+    Process 0 prints ``fine_tune_advice``'s warnings on stderr.
     """
     saved = checkpoint.load_meta(path)
     net = trainer.cfg.network
-    pooling = ppo_from_dict(saved["ppo"]).network.pooling
+    source_ppo = ppo_from_dict(saved["ppo"])
     checkpoint.check_compatible(
-        {"ppo.network.pooling": pooling, **checkpoint.network_spaces(saved, size_independent(net))},
+        {"ppo.network.pooling": source_ppo.network.pooling,
+         **checkpoint.network_spaces(saved, size_independent(net))},
         {"ppo.network.pooling": net.pooling,
          **checkpoint.network_spaces({k: _jsonable(meta[k]) for k in checkpoint.SPACE_FIELDS},
                                      size_independent(net))})
+    if jax.process_index() == 0:
+        for line in fine_tune_advice(source_ppo, trainer.cfg):
+            print(f"warning: {line}", file=sys.stderr)
     params = checkpoint.restore_params(path, jax.device_get(runner.train.params))
     train = TrainState(params, trainer.optimizer.init(params))
     total = lineage_env_steps(saved)
@@ -189,10 +194,6 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         if init_from is not None:
             runner, source = init_from_checkpoint(trainer, runner, init_from, meta)
             meta = dict(meta, init_from=source)
-            if jax.process_index() == 0:
-                source_ppo = ppo_from_dict(checkpoint.load_meta(init_from)["ppo"])
-                for line in fine_tune_advice(source_ppo, cfg):
-                    print(f"warning: {line}", file=sys.stderr)
     # a restored state is on the host: placed as the trainer splits it (over every process's devices
     # under jax.distributed, where each process holds the same checkpoint data)
     runner = jax.device_put(runner, trainer.runner_sharding)
