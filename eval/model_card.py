@@ -20,6 +20,7 @@ from mjx_isli.provenance import (
     commit_with_checkpoint,
     commit_with_sources,
     lineage_env_steps,
+    parse_jsonl,
 )
 
 
@@ -27,7 +28,7 @@ def _jsonl(path: str) -> list[dict]:
     if not os.path.exists(path):
         return []
     with open(path) as f:
-        return [json.loads(line) for line in f if line.strip()]
+        return parse_jsonl(f.read())
 
 
 def _versions(versions: dict[str, str | None]) -> str:

@@ -13,7 +13,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.provenance import all_env_steps
+from mjx_isli.provenance import all_env_steps, parse_jsonl
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_ROW = ("S5 + PPO, the paper (Bachoumas and Artemiadis 2025)", "point mass", 6, "RTX A5500", "0.957",
@@ -39,7 +39,7 @@ def _training(model: str) -> str:
     wall = ""
     if os.path.exists(log_path):
         with open(log_path) as f:
-            rows = [json.loads(x) for x in f if x.strip()]
+            rows = parse_jsonl(f.read())
         if rows:
             wall = f", {rows[-1]['wall_s'] / 60:.0f} min"
     start = ""

@@ -14,7 +14,6 @@ fine-tunes" come from this.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 from typing import Any
@@ -23,6 +22,7 @@ import numpy as np
 
 from mjx_isli.atomic import write_json
 from mjx_isli.ppo.config import ppo_from_dict
+from mjx_isli.provenance import parse_jsonl
 
 
 def parse_window(text: str) -> tuple[int, int]:
@@ -57,9 +57,9 @@ def summarise(run_dirs: list[str], windows: list[tuple[int, int]]) -> dict[str, 
     runs, base = [], None
     for run in run_dirs:
         with open(os.path.join(run, "metrics.jsonl")) as f:
-            rows = [json.loads(line) for line in f if line.strip()]
+            rows = parse_jsonl(f.read())
         with open(os.path.join(run, "meta.json")) as f:
-            ppo = _flat(dataclasses.asdict(ppo_from_dict(json.load(f)["ppo"])))  # defaults of later fields
+            ppo = _flat(ppo_from_dict(json.load(f)["ppo"]).to_dict())  # defaults of later fields
         base = ppo if base is None else base
         differs = {k: ppo.get(k) for k in sorted(set(ppo) | set(base)) if ppo.get(k) != base.get(k)}
         runs.append({"run": os.path.basename(os.path.normpath(run)), "calls": len(rows), "differs": differs,

@@ -157,6 +157,11 @@ def all_env_steps(model: str, root: Path = ROOT) -> int | None:
     return newer + known
 
 
+def parse_jsonl(text: str) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines text (a run's metrics.jsonl), blank lines skipped."""
+    return [json.loads(line) for line in text.splitlines() if line.strip()]
+
+
 def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]:
     """The training log (``metrics.jsonl`` rows) of the shipped model at ``model`` (a folder relative to
     the repository) and, where it was fine-tuned in place from an earlier version of itself, those of the
@@ -166,8 +171,7 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
     model = model.rstrip("/")
     with open(root / model / "meta.json") as f:
         meta = json.load(f)
-    with open(root / model / "metrics.jsonl") as f:
-        stages = [[json.loads(line) for line in f if line.strip()]]
+    stages = [parse_jsonl((root / model / "metrics.jsonl").read_text())]
     steps = [int(meta["env_steps"])]
     while (older := _earlier_version(model, meta, root)) is not None:
         commit, meta = older
@@ -175,7 +179,7 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
             log = _git(root, "show", f"{commit}:{model}/metrics.jsonl").decode()
         except (OSError, subprocess.SubprocessError):
             break
-        stages.insert(0, [json.loads(line) for line in log.splitlines() if line.strip()])
+        stages.insert(0, parse_jsonl(log))
         steps.insert(0, int(meta["env_steps"]))
     before = 0
     for stage, own in zip(stages, steps, strict=True):
