@@ -99,8 +99,9 @@ def _pooling(net: dict) -> str:
 def _in_all(meta: dict, model_dir: str | None = None) -> str:
     """For a fine-tune whose whole chain of sources is known (recorded in ``meta`` or, for the model at
     ``model_dir``, in git): every env step behind the parameters."""
-    total = (lineage_env_steps(meta) if model_dir is None
-             else all_env_steps(os.path.relpath(os.path.abspath(model_dir), ROOT)))  # its first link is meta
+    total = lineage_env_steps(meta)  # from the record in hand; git only where a link predates steps_before
+    if total is None and model_dir is not None:
+        total = all_env_steps(os.path.relpath(os.path.abspath(model_dir), ROOT))
     return "" if total is None else f"; {total:,} env steps in all"
 
 
