@@ -151,10 +151,11 @@ def export_arrays(network: Any, params: Any, scenario: Any,
     import jax
 
     from mjx_isli.actions import bin_values
+    from mjx_isli.networks.actor_critic import size_independent
 
     cfg = network.cfg
     n_agents = len(network.obs_low) - 1
-    if cfg.pooling != "attention" and scenario.swarm.n_agents != n_agents:
+    if not size_independent(cfg) and scenario.swarm.n_agents != n_agents:
         raise ValueError(f"scenario swarm.n_agents={scenario.swarm.n_agents} does not match the network's "
                          f"{n_agents} observed agents")
     net = dataclasses.asdict(cfg)
