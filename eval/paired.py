@@ -4,13 +4,13 @@ is more than chance (exact McNemar test on the episodes where they disagree).
     python eval/paired.py models/pointmass-n6 models/pointmass-n6-ff 10000 0 1 \
         eval/results/pointmass-n6/paired_pointmass-n6-ff_cpu.json
 
-For each seed, both checkpoints run ``isli eval --seed SEED``'s episodes (greedy actions) in the env of
-the first checkpoint's scenario; the second is loaded into that env, whose observation and action spaces
-it must share. An episode's initial state and leader come from the seed alone (rollout.py), so episode i
-is the same start for both; the script checks that the leaders match. Accuracies equal those of
-``isli eval`` with the same seed on the same device. Written: per seed and pooled over the seeds, both
-accuracies, the four paired counts (both, first only, second only, neither) and the two-sided exact
-McNemar p-value.
+For each seed, both checkpoints run ``isli eval --seed SEED``'s episodes (greedy actions, or both sampled
+at ``--temperature T``) in the env of the first checkpoint's scenario; the second is loaded into that env,
+whose observation and action spaces it must share. An episode's initial state and leader come from the
+seed alone (rollout.py), so episode i is the same start for both; the script checks that the leaders
+match. Accuracies equal those of ``isli eval`` with the same seed (and ``--temperature``) on the same
+device. Written: per seed and pooled over the seeds, both accuracies, the four paired counts (both, first
+only, second only, neither) and the two-sided exact McNemar p-value.
 """
 
 from __future__ import annotations
@@ -41,12 +41,13 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray) -> dict[str, Any]:
             "neither": int((~hit_a & ~hit_b).sum()), "mcnemar_exact_p": mcnemar_exact(only_a, only_b)}
 
 
-def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str) -> dict[str, Any]:
+def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str,
+         temperature: float | None = None) -> dict[str, Any]:
     _, env = checkpoint_env(first)
-    probers = [make_prober(env, None, c) for c in (first, second)]
+    probers = [make_prober(env, None, c, temperature=temperature) for c in (first, second)]
     runners = [make_runner(env, p) for p in probers]  # one compiled rollout per prober, for every seed
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
-                           "greedy": True, "seeds": {}}
+                           "greedy": temperature is None, "temperature": temperature, "seeds": {}}
     hits: list[list[np.ndarray]] = [[], []]
     for seed in seeds:
         summaries, results = zip(*(evaluate(env, p, episodes, seed, runner=r)
@@ -71,5 +72,7 @@ if __name__ == "__main__":
     ap.add_argument("episodes", type=int, help="episodes per seed")
     ap.add_argument("seeds", type=int, nargs="+", help="isli eval seeds")
     ap.add_argument("out", help="the JSON file to write")
+    ap.add_argument("--temperature", type=float, metavar="T",
+                    help="both probers sample at temperature T (isli eval --temperature) instead of greedy")
     a = ap.parse_args()
-    main(a.first, a.second, a.episodes, a.seeds, a.out)
+    main(a.first, a.second, a.episodes, a.seeds, a.out, a.temperature)

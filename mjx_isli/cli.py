@@ -41,13 +41,15 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_prober_args(p: argparse.ArgumentParser) -> None:
-    """--checkpoint PATH | --policy NAME (exactly one), --sample and --transfer."""
+    """--checkpoint PATH | --policy NAME (exactly one), --sample, --temperature and --transfer."""
     from mjx_isli.baselines import BASELINES
 
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", help="run directory or checkpoint folder of a trained prober")
     src.add_argument("--policy", choices=sorted(BASELINES), help="a baseline prober by name")
     p.add_argument("--sample", action="store_true", help="sample a checkpoint's actions, not the argmax")
+    p.add_argument("--temperature", type=float, metavar="T",
+                   help="sample a checkpoint's actions at temperature T > 0 (logits / T; 1 is --sample)")
     p.add_argument("--transfer", action="store_true",
                    help="accept a checkpoint trained on the other backend (point mass <-> MJX transfer)")
 

@@ -49,17 +49,22 @@ def checkpoint_env(path: str) -> tuple[dict[str, Any], IsliEnv]:
 
 
 def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False,
-                transfer: bool = False):
-    """A baseline by name, or the trained policy of a checkpoint (greedy unless ``sample``; ``transfer``:
-    the checkpoint may come from the other backend)."""
+                transfer: bool = False, temperature: float | None = None):
+    """A baseline by name, or the trained policy of a checkpoint: greedy unless ``sample`` (at temperature
+    1) or a sampling ``temperature`` is given; ``transfer``: the checkpoint may come from the other
+    backend."""
     if (policy is None) == (checkpoint is None):
         raise ValueError("give exactly one of --policy NAME or --checkpoint PATH")
     if policy is not None:
+        if temperature is not None:
+            raise ValueError(f"--temperature={temperature!r} needs --checkpoint: baselines do not sample")
         return make_baseline(policy, env.cfg)
     from mjx_isli.ppo.checkpoint import require_checkpoint
     from mjx_isli.ppo.prober import load_prober
 
-    return load_prober(require_checkpoint(checkpoint), env, greedy=not sample, transfer=transfer)
+    sampled = sample or temperature is not None
+    return load_prober(require_checkpoint(checkpoint), env, greedy=not sampled, transfer=transfer,
+                       temperature=1.0 if temperature is None else temperature)
 
 
 def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64, record_belief: bool = False,
@@ -111,13 +116,14 @@ def eval_command(args: argparse.Namespace) -> int:
     lead = jax.process_index() == 0
     cfg = scenario_from_args(args)
     env = make_env(cfg, backend=args.backend)
-    prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer)
+    prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer, args.temperature)
     desc = f"eval {prober.name} x{args.episodes}"
     with progress_bar(cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
     summary["checkpoint"] = args.checkpoint
     summary["transfer"] = bool(args.transfer and args.checkpoint)
-    summary["sample"] = bool(args.sample and args.checkpoint)
+    summary["sample"] = bool((args.sample or args.temperature is not None) and args.checkpoint)
+    summary["temperature"] = prober.temperature if summary["sample"] else None
     one = None  # the belief figure's episode; every process runs it (a collective under jax.distributed)
     if args.plots:
         one = make_runner(env, prober, record_belief=True)(jax.random.PRNGKey(args.seed), 1)

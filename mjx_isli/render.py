@@ -492,7 +492,7 @@ def render_command(args: argparse.Namespace) -> int:
         env = make_env(cfg, backend=name)
         # side by side, one checkpoint drives both backends: one of them is a transfer
         transfer = args.transfer or args.side_by_side
-        prober = make_prober(env, args.policy, args.checkpoint, args.sample, transfer)
+        prober = make_prober(env, args.policy, args.checkpoint, args.sample, transfer, args.temperature)
         with progress_bar(args.steps or cfg.episode.length, f"rollout {prober.name} on {name}", show) as bar:
             trajectories.append(record_episode(env, prober, args.seed, args.episodes, args.steps,
                                                progress=bar.update))

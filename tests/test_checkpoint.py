@@ -232,6 +232,13 @@ def test_load_prober_acts_like_the_trained_policy(uninterrupted):
     # act closes over the params (constants to XLA), policy_fn takes them: equal up to rounding
     for x, y in zip(jax.tree.leaves(carry), jax.tree.leaves(carry2), strict=True):
         np.testing.assert_allclose(x, y, atol=1e-6)
+    # sampled at a temperature near 0, the prober acts as the greedy one (isli eval --temperature)
+    cold = load_prober(full_dir, env, greedy=False, temperature=1e-4)
+    _, cold_action = jax.jit(cold.act)(cold.init_carry(5), state.obs, first, state, jax.random.PRNGKey(2))
+    np.testing.assert_array_equal(cold_action, action)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="--temperature"):
+            load_prober(full_dir, env, greedy=False, temperature=bad)
     with pytest.raises(ValueError, match="n_agents"):
         load_prober(full_dir, WideCueEnv(length=6))
     with pytest.raises(ValueError, match="action_mode"):

@@ -24,6 +24,8 @@ def test_rollout_json(capsys):
     (["eval", "--policy", "oracle", "--num-processes", "2"], "need --distributed"),
     (["train", "--out", "never-written", "--coordinator", "localhost:1234"], "need --distributed"),
     (["eval", "--policy", "oracle", "--heartbeat-timeout", "30"], "need --distributed"),
+    (["eval", "--policy", "oracle", "--temperature", "0.5"], "--temperature"),
+    (["eval", "--checkpoint", "models/pointmass-n6", "--temperature", "0"], "--temperature"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, field):
     assert main(argv) == 2

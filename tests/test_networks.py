@@ -60,6 +60,19 @@ def test_categorical_heads():
     assert s.dtype == jnp.int32 and np.array_equal(s, [[3, 7]] * 4)
 
 
+def test_tempered_heads():
+    logits = jnp.array([[[0.0, 1.0, 3.0], [2.0, 0.0, -1.0]]])
+    np.testing.assert_allclose(Categorical(logits).tempered(0.5).logits, logits * 2)
+    entropies = [float(Categorical(logits).tempered(t).entropy()[0]) for t in (0.25, 0.5, 1.0, 2.0)]
+    assert entropies == sorted(entropies)  # hotter heads are flatter
+    cold = Categorical(jnp.broadcast_to(logits, (64, 2, 3))).tempered(1e-3).sample(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(cold, np.broadcast_to([2, 0], (64, 2)))  # towards 0: the mode
+    d = DiagGaussian(jnp.array([[0.2, -0.4]]), jnp.log(jnp.array([[0.5, 2.0]])))
+    t = d.tempered(0.1)
+    np.testing.assert_allclose(jnp.exp(t.log_std), [[0.05, 0.2]], rtol=1e-6)
+    np.testing.assert_array_equal(t.mode(), d.mode())
+
+
 def test_gaussian_head():
     d = DiagGaussian(jnp.array([[0.2, -0.4]]), jnp.log(jnp.array([[0.5, 2.0]])))
     a = jnp.array([[1.0, 0.0]])

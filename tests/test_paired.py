@@ -29,6 +29,7 @@ def test_shipped_probers_on_the_same_episodes(repo_script, tmp_path):
     hits = (seed["both"] + seed["only_first"], seed["both"] + seed["only_second"])
     assert seed["accuracy"] == [hits[0] / 4, hits[1] / 4]
     assert (result["n_agents"], result["backend"], result["device"]["platform"]) == (6, "pointmass", "cpu")
+    assert (result["greedy"], result["temperature"]) == (True, None)
 
 
 def test_a_prober_of_another_swarm_size_is_refused(repo_script, tmp_path):

@@ -106,6 +106,11 @@ class Categorical:
         """(..., 2) int32, argmax of each head."""
         return jnp.argmax(self.logits, axis=-1).astype(jnp.int32)
 
+    def tempered(self, temperature: float) -> Categorical:
+        """The same heads at sampling temperature ``temperature`` > 0: logits / temperature (1 leaves them
+        unchanged; towards 0 the samples approach the mode, above 1 the heads flatten)."""
+        return Categorical(self.logits / temperature)
+
     def log_prob(self, action: jax.Array) -> jax.Array:
         """(..., 2) int32 -> (...) float32, summed over the two heads."""
         logp = jax.nn.log_softmax(self.logits)
@@ -130,6 +135,10 @@ class DiagGaussian:
 
     def mode(self) -> jax.Array:
         return self.mean
+
+    def tempered(self, temperature: float) -> DiagGaussian:
+        """The same means with each standard deviation times ``temperature`` > 0."""
+        return DiagGaussian(self.mean, self.log_std + jnp.log(temperature))
 
     def log_prob(self, action: jax.Array) -> jax.Array:
         z = (action - self.mean) * jnp.exp(-self.log_std)

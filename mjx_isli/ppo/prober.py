@@ -31,12 +31,15 @@ from mjx_isli.ppo.rollout import policy_step
 
 
 class NetworkProber:
-    """A trained ActorCritic acting greedily (``greedy=True``) or by sampling."""
+    """A trained ActorCritic acting greedily (``greedy=True``) or by sampling at ``temperature`` (1: the
+    policy as trained; ``isli eval --temperature``)."""
 
     privileged = False
 
-    def __init__(self, network: ActorCritic, params: Any, greedy: bool, name: str):
+    def __init__(self, network: ActorCritic, params: Any, greedy: bool, name: str, temperature: float = 1.0):
+        check_temperature(temperature)
         self.network, self.params, self.greedy, self.name = network, params, greedy, name
+        self.temperature = float(temperature)
 
     def init_carry(self, batch_size: int) -> Any:
         """Zero S5 states, per layer (batch_size, P/2) complex64; () for a feed-forward policy."""
@@ -46,7 +49,8 @@ class NetworkProber:
             key: jax.Array) -> tuple[Any, jax.Array]:
         """obs (B, N + 1, 2) float32, first (B,) bool -> carry, action (B, 2) as ``env.step`` takes it."""
         del env_state  # not privileged: the policy sees only the observation
-        carry, action, _, _ = policy_step(self.network, self.params, carry, obs, first, key, self.greedy)
+        carry, action, _, _ = policy_step(self.network, self.params, carry, obs, first, key, self.greedy,
+                                          self.temperature)
         return carry, to_env_action(action, self.network.action_mode)
 
     def policy_fn(self, params: Any, carry: Any, obs: jax.Array, first: jax.Array) -> tuple[Any, jax.Array]:
@@ -55,8 +59,15 @@ class NetworkProber:
         return carry, to_env_action(dist.mode(), self.network.action_mode)
 
 
+def check_temperature(temperature: float) -> None:
+    """ValueError naming ``--temperature`` unless it is a finite number > 0."""
+    if not (isinstance(temperature, (int, float)) and not isinstance(temperature, bool)
+            and np.isfinite(temperature) and temperature > 0):
+        raise ValueError(f"--temperature={temperature!r} is invalid: must be a finite number > 0")
+
+
 def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | None = None,
-                transfer: bool = False) -> NetworkProber:
+                transfer: bool = False, temperature: float = 1.0) -> NetworkProber:
     """The policy of the newest checkpoint in ``checkpoint_dir`` (or of that checkpoint folder) for ``env``.
 
     ``env`` is a project env (``make_env``, or a wrapper of one). ValueError, naming the field, if the
@@ -64,7 +75,8 @@ def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | 
     whose network fits every swarm size (``network.pooling="attention"``) loads for any N whose agent and
     prober rows have its bounds.
     ``transfer=True`` accepts a checkpoint of the other backend (point mass -> MJX and back: both backends
-    share the observation and action spaces, which are still checked).
+    share the observation and action spaces, which are still checked). ``temperature``: the sampling
+    temperature where not ``greedy``.
     """
     path = checkpoint.resolve_checkpoint(checkpoint_dir)
     meta = checkpoint.load_meta(path)
@@ -85,4 +97,4 @@ def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | 
     target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
     params = checkpoint.restore_params(path, target)
     kind = "s5" if cfg.network.memory else "ff"
-    return NetworkProber(network, params, greedy, name or f"ppo-{kind}-{meta['update']}")
+    return NetworkProber(network, params, greedy, name or f"ppo-{kind}-{meta['update']}", temperature)

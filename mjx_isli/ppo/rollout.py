@@ -42,23 +42,34 @@ class Transition:
     episode_whole: jax.Array  # (T, B) float32, 1 if the finished episode ran from step 0 (not staggered)
 
 
-def choose_action(dist: Any, key: jax.Array, greedy: bool) -> jax.Array:
+def act_distribution(dist: Any, temperature: float) -> Any:
+    """The distribution that a policy step samples from: ``dist`` itself at ``temperature`` 1 (what PPO
+    trains), else ``dist.tempered(temperature)``. ``temperature`` is a Python float, so 1 adds no op."""
+    return dist if temperature == 1.0 else dist.tempered(temperature)
+
+
+def choose_action(dist: Any, key: jax.Array, greedy: bool, temperature: float = 1.0) -> jax.Array:
     """The action of a policy step's distribution: its mode (argmax per head / the Gaussian's mean) where
-    ``greedy``, else a sample drawn with ``key``."""
-    return dist.mode() if greedy else dist.sample(key)
+    ``greedy``, else a sample drawn with ``key`` at sampling ``temperature`` (``act_distribution``)."""
+    return dist.mode() if greedy else act_distribution(dist, temperature).sample(key)
 
 
 def policy_step(network: ActorCritic, params: Any, carry: Any, obs: jax.Array, first: jax.Array,
-                key: jax.Array, greedy: bool) -> tuple[Any, jax.Array, jax.Array, jax.Array]:
+                key: jax.Array, greedy: bool, temperature: float = 1.0
+                ) -> tuple[Any, jax.Array, jax.Array, jax.Array]:
     """One policy step for B envs, a pure function of (params, carry, obs, first, key).
 
     Args:
-      obs: (B, N + 1, 2) float32; first: (B,) bool; greedy: argmax / Gaussian mean instead of a sample.
+      obs: (B, N + 1, 2) float32; first: (B,) bool; greedy: argmax / Gaussian mean instead of a sample;
+      temperature: the sampling temperature where not greedy (1: the trained policy; ``isli eval
+      --temperature``).
     Returns:
-      carry, action (B, 2) (the sampled value: int32 bins or unclipped float32), log_prob (B,),
-      value (B,) float32. ``to_env_action`` turns the action into what ``env.step`` takes.
+      carry, action (B, 2) (the sampled value: int32 bins or unclipped float32), log_prob (B,) under the
+      distribution sampled from, value (B,) float32. ``to_env_action`` turns the action into what
+      ``env.step`` takes.
     """
     carry, dist, value = network.apply(params, carry, obs, first, method=ActorCritic.step)
+    dist = act_distribution(dist, temperature)
     action = choose_action(dist, key, greedy)
     return carry, action, dist.log_prob(action), value
 
