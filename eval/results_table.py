@@ -108,24 +108,71 @@ def _best_s5(n: int) -> str | None:
     return max(scored)[1] if scored else None
 
 
-def _paired_note() -> str:
-    """The S5 and feed-forward probers on the very same episodes (eval/paired.py), on each device that ran
-    them (eval/results/pointmass-n6/paired_pointmass-n6-ff_<device>.json): the episodes that only one of
-    them identifies, and the exact McNemar p-value of the gap; empty without such a file."""
-    notes = []
+def _paired() -> list[tuple[list[str], dict]]:
+    """The S5 and feed-forward probers on the very same episodes (eval/paired.py), one file per device and
+    action choice: (path parts, contents) of eval/results/pointmass-n6/paired_pointmass-n6-ff_*.json."""
+    out = []
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "pointmass-n6",
                                               "paired_pointmass-n6-ff_*.json"))):
         parts = os.path.relpath(path, ROOT).split(os.sep)
-        p = _load(*parts)
+        out.append((parts, _load(*parts)))
+    return out
+
+
+def _paired_command(parts: list[str], p: dict) -> str:
+    per_seed = p["pooled"]["episodes"] // len(p["seeds"])
+    t = p.get("temperature")  # absent or None: greedy
+    return (f"python eval/paired.py {' '.join(p['checkpoints'])} {per_seed} {' '.join(p['seeds'])} "
+            f"{'/'.join(parts)}" + (f" --temperature {t:g}" if t is not None else ""))
+
+
+def _p_value(p: float) -> str:
+    return f"{p:.2f}" if p >= 0.01 else f"{p:.1e}"
+
+
+def _paired_note() -> str:
+    """The greedy pairings of the S5 and feed-forward probers, each with the episodes that only one of them
+    identifies and the exact McNemar p-value of the gap, and a pointer to the sampled ones
+    (``temperatures``); empty without such a file."""
+    notes, sampled = [], False
+    for parts, p in _paired():
+        if p.get("temperature") is not None:
+            sampled = True
+            continue
         pool, seeds = p["pooled"], ", ".join(p["seeds"])
         acc = " vs ".join(f"{a:.4f}" for a in pool["accuracy"])
-        per_seed = pool["episodes"] // len(p["seeds"])
-        command = (f"python eval/paired.py {' '.join(p['checkpoints'])} {per_seed} {' '.join(p['seeds'])} "
-                   f"{'/'.join(parts)}")
         notes.append(f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}): "
                      f"{acc}, identified by the S5 alone {pool['only_first']}, by the feed-forward alone "
-                     f"{pool['only_second']}: exact McNemar p = {pool['mcnemar_exact_p']:.2f} (`{command}`)")
+                     f"{pool['only_second']}: exact McNemar p = {_p_value(pool['mcnemar_exact_p'])} "
+                     f"(`{_paired_command(parts, p)}`)")
+    if sampled:
+        notes.append("; both sampled, paired: see \"S5 vs feed-forward by sampling temperature\" below")
     return "".join(notes)
+
+
+def temperatures() -> list[str]:
+    """Every pairing of the S5 and feed-forward probers (``_paired``), greedy and sampled at each
+    temperature (``--temperature``), one row each, ordered by temperature (greedy first)."""
+    rows = []
+    def order(pair: tuple[list[str], dict]) -> tuple:
+        return pair[1].get("temperature") or 0.0, list(pair[1]["seeds"]), _device(pair[1])
+
+    for parts, p in sorted(_paired(), key=order):
+        pool, t = p["pooled"], p.get("temperature")
+        cells = ["greedy" if t is None else f"{t:g}", ", ".join(p["seeds"]), _device(p),
+                 f"{pool['episodes']:,}", *(f"{a:.4f}" for a in pool["accuracy"]),
+                 f"{pool['only_first']:,}", f"{pool['only_second']:,}", _p_value(pool["mcnemar_exact_p"]),
+                 f"`{_paired_command(parts, p)}`"]
+        rows.append("| " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    return ["## S5 vs feed-forward by sampling temperature (point mass, N = 6)", "",
+            "Both probers on the very same episodes (eval/paired.py): greedy (the argmax of each action "
+            "head), or both sampling from logits / T (`--temperature T`; T = 1 is the policy as PPO "
+            "trained it, `--sample`). S5 alone / FF alone: the episodes that only that prober identifies; "
+            "p: the two-sided exact McNemar test on them.", "",
+            "| temperature | seeds | device | episodes | S5 | feed-forward | S5 alone | FF alone | p | "
+            "command |", "|" + " --- |" * 10, *rows, ""]
 
 
 def targets(oracle: dict) -> list[str]:
@@ -379,7 +426,7 @@ def main() -> None:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
-    lines += ["", *targets(oracle), *return_terms(), *misses(), *memory(), *pooling()]
+    lines += ["", *targets(oracle), *temperatures(), *return_terms(), *misses(), *memory(), *pooling()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print("\n".join(lines))
 
