@@ -9,16 +9,18 @@ module level) runs it, one env at a time:
     policy = NumpyPolicy.load("policy.npz")                         # on the robot
     carry = policy.reset()
     carry, action = policy.step(carry, obs, first=True)   # obs (N + 1, 2), observations.observe's layout
+    carry, action = policy.step(carry, obs, False, rng=np.random.default_rng(0))  # sampled, as trained
     velocity = policy.velocity_command(velocity, action)  # or policy.accel(action), m/s^2
 
 ``step`` is unbatched (one robot runs one policy): obs (N + 1, 2), a bool ``first``, the carry a tuple of
 ``n_layers`` complex64 (P/2,) states (S5) or () (feed-forward). It computes what ``ActorCritic.step``
 followed by ``Categorical.mode`` / ``DiagGaussian.mode`` and ``to_env_action`` compute for one env (the
-greedy ``NetworkProber``), in float32: bucketing and look-up-table embedding (embedding.py), the rows
-flattened or pooled by attention over the agents (``network.pooling``, pooling.py), the Dense
-projection, the S5 blocks x + GLU(GELU(SSM(LayerNorm(x)))) with the state zeroed before a ``first`` step
-(s5.py), or their feed-forward twins (actor_critic.py), then the actor MLP. The critic is not exported:
-acting does not read it.
+greedy ``NetworkProber``; given a numpy ``rng``, a discrete export samples its heads instead, as
+``isli eval --sample`` / ``--temperature`` do), in float32: bucketing and look-up-table embedding
+(embedding.py), the rows flattened or pooled by attention over the agents (``network.pooling``,
+pooling.py), the Dense projection, the S5 blocks x + GLU(GELU(SSM(LayerNorm(x)))) with the state
+zeroed before a ``first`` step (s5.py), or their feed-forward twins (actor_critic.py), then the actor
+MLP. The critic is not exported: acting does not read it.
 
 Swarm size: a flattened policy (``network.pooling="flatten"``, the paper's) takes exactly the exported
 N + 1 = ``n_agents`` + 1 rows. An attention-pooled one (``"attention"``) takes any N >= 1, as the JAX
@@ -204,7 +206,7 @@ def export_arrays(network: Any, params: Any, scenario: Any,
 
 
 def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
-    """Write the greedy policy of the checkpoint at ``checkpoint_dir`` (a checkpoint folder, or a run
+    """Write the policy of the checkpoint at ``checkpoint_dir`` (a checkpoint folder, or a run
     folder: its newest) to ``out_path``, atomically; returns the file's metadata. Needs JAX.
 
     The network is loaded by ``load_prober`` for a point-mass env of the checkpoint's own scenario
@@ -249,7 +251,8 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
 
 
 class NumpyPolicy:
-    """The exported greedy prober, numpy only, for one env (see the module docstring)."""
+    """The exported prober, numpy only, for one env, greedy or sampled (``step``; see the module
+    docstring)."""
 
     def __init__(self, arrays: Mapping[str, np.ndarray], name: str = "export"):
         """``arrays``: what an export file holds (``export_arrays``). ValueError naming the first missing
@@ -414,13 +417,28 @@ class NumpyPolicy:
         rows = self._rows(obs)
         return self._pool(rows) if self.pooling == "attention" else rows.reshape(-1)
 
-    def step(self, carry: tuple, obs: Any, first: bool) -> tuple[tuple, np.ndarray]:
-        """One greedy step: obs (N + 1, 2) (cast to float32; N = ``n_agents`` for a flattened policy,
-        any N >= 1 for an attention-pooled one), ``first`` true on an episode's first observation (the
-        carry is zeroed before the step) -> (carry, action): (2,) int32 bin indices in discrete mode, (2,)
-        float32 in [-1, 1] in continuous mode, what ``env.step`` takes."""
+    def step(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
+             temperature: float = 1.0) -> tuple[tuple, np.ndarray]:
+        """One step: obs (N + 1, 2) (cast to float32; N = ``n_agents`` for a flattened policy, any N >= 1
+        for an attention-pooled one), ``first`` true on an episode's first observation (the carry is
+        zeroed before the step) -> (carry, action): (2,) int32 bin indices in discrete mode, (2,) float32
+        in [-1, 1] in continuous mode, what ``env.step`` takes.
+
+        Greedy (the argmax of each head) unless ``rng`` is given: then each head of a discrete export is
+        sampled from softmax(logits / ``temperature``) (Gumbel-max), as ``isli eval --temperature`` does
+        (``--sample`` at 1, the policy as PPO trained it); a continuous export holds no standard
+        deviation to sample with, so it refuses an ``rng``."""
         obs = np.asarray(obs, np.float32)
         self._check(carry, obs, first)
+        if rng is not None:
+            if self.action_mode != "discrete":
+                raise ValueError(f"rng: sampling needs a discrete-action export, this one is "
+                                 f"action_mode={self.action_mode!r} (its standard deviation is not exported)")
+            if not isinstance(rng, np.random.Generator):
+                raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+            if not (isinstance(temperature, int | float) and not isinstance(temperature, bool)
+                    and math.isfinite(temperature) and temperature > 0):
+                raise ValueError(f"temperature={temperature!r} is invalid: must be a finite number > 0")
         kernel, bias = self.proj
         u = self._features(obs) @ kernel + bias
         out = []
@@ -441,7 +459,10 @@ class NumpyPolicy:
         kernel, bias = self.actor[-1]
         a = u @ kernel + bias
         if self.action_mode == "discrete":
-            action = np.argmax(a.reshape(2, -1), axis=-1).astype(np.int32)
+            logits = a.reshape(2, -1)
+            if rng is not None:  # Gumbel-max: argmax(logits / T + G), G ~ Gumbel(0, 1), one per bin
+                logits = logits / np.float32(temperature) - np.log(-np.log(rng.random(logits.shape)))
+            action = np.argmax(logits, axis=-1).astype(np.int32)
         else:
             action = np.clip(np.tanh(a), np.float32(-1.0), np.float32(1.0))
         return tuple(out), action
@@ -466,7 +487,7 @@ class NumpyPolicy:
 
 def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``export`` on an ``argparse`` subparsers object; the parsed args carry ``func``."""
-    p = subparsers.add_parser("export", help="write a checkpoint's greedy policy as one numpy-only .npz",
+    p = subparsers.add_parser("export", help="write a checkpoint's policy as one numpy-only .npz",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True,
                    help="run directory or checkpoint folder of a trained prober")

@@ -154,7 +154,39 @@ def test_fresh_tiny_network_matches_in_both_action_modes(env, mode, embedding):
     cfg = NetworkConfig(**{**TINY, "embedding": embedding})
     network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
     params = init_params(network, jax.random.PRNGKey(3), env.n_agents + 1)
-    _matches_jax(network, params, NumpyPolicy(export_arrays(network, params, env.cfg, {"checkpoint": None})))
+    policy = NumpyPolicy(export_arrays(network, params, env.cfg, {"checkpoint": None}))
+    _matches_jax(network, params, policy)
+    if mode == "continuous":  # no standard deviation is exported to sample with
+        with pytest.raises(ValueError, match="rng: sampling needs a discrete-action export"):
+            policy.step(policy.reset(), np.zeros((7, 2)), True, rng=np.random.default_rng(0))
+
+
+def test_sampled_steps_follow_the_jax_heads(exported, env):
+    """``step(..., rng=, temperature=)``: each head's draws follow softmax(logits / T) of the JAX network
+    at that step, and towards T = 0 they are the greedy action; bad sampling inputs are refused by name."""
+    from mjx_isli.networks.actor_critic import ActorCritic
+
+    jax_prober = load_prober(MODELS["s5"], env)
+    policy = NumpyPolicy.load(exported["s5"][0])
+    obs = np.asarray(env.reset(jax.random.PRNGKey(0)).obs)
+    _, dist, _ = jax_prober.network.apply(jax_prober.params, jax_prober.init_carry(1), jnp.asarray(obs[None]),
+                                          jnp.array([True]), method=ActorCritic.step)
+    greedy = policy.step(policy.reset(), obs, True)[1]
+    rng = np.random.default_rng(0)
+    cold = [policy.step(policy.reset(), obs, True, rng=rng, temperature=1e-4)[1] for _ in range(20)]
+    assert all(np.array_equal(a, greedy) for a in cold)
+    for t in (1.0, 2.0):
+        probs = np.asarray(jax.nn.softmax(dist.logits[0] / t))  # (2, K)
+        draws = np.array([policy.step(policy.reset(), obs, True, rng=rng, temperature=t)[1]
+                          for _ in range(3000)])
+        assert draws.dtype == np.int32
+        freq = np.stack([np.bincount(draws[:, h], minlength=probs.shape[1]) / len(draws) for h in (0, 1)])
+        np.testing.assert_allclose(freq, probs, atol=0.04)  # about 4.5 standard errors at p = 0.5
+    assert probs.max() < 0.9  # a head that is not one-hot at T = 2, so the check above means something
+    with pytest.raises(ValueError, match="temperature=0"):
+        policy.step(policy.reset(), obs, True, rng=rng, temperature=0)
+    with pytest.raises(ValueError, match="rng must be a numpy.random.Generator"):
+        policy.step(policy.reset(), obs, True, rng=0)
 
 
 def test_export_takes_another_scenario_swarm_size_only_for_an_attention_pooled_network(env):
