@@ -14,6 +14,7 @@ import os
 
 from mjx_isli.atomic import atomic_write
 from mjx_isli.provenance import all_env_steps, parse_jsonl
+from mjx_isli.stats import mcnemar_exact
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_ROW = ("S5 + PPO, the paper (Bachoumas and Artemiadis 2025)", "point mass", 6, "RTX A5500", "0.957",
@@ -233,6 +234,17 @@ def targets(oracle: dict) -> list[str]:
             + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else "")
             + _paired_note(),
             s5["accuracy"] > ff["accuracy"])
+        sampled_pairs = [p["pooled"] for _, p in _paired() if p.get("temperature") == 1.0]
+        if sampled_pairs:  # every T = 1 pairing, pooled: the policy as PPO trained it
+            n, a, b = (sum(x[k] for x in sampled_pairs) for k in ("episodes", "only_first", "only_second"))
+            hits = [sum(x["accuracy"][i] * x["episodes"] for x in sampled_pairs) / n for i in (0, 1)]
+            p_value = mcnemar_exact(a, b)
+            add("(sampled, not the judged mode) S5 beats feed-forward (N = 6): accuracy, both sampling the "
+                "policy as trained (`--temperature 1`), paired",
+                f"{hits[0]:.4f} vs {hits[1]:.4f} on the same {n:,} episodes ({len(sampled_pairs)} pairings "
+                f"in \"S5 vs feed-forward by sampling temperature\"): identified by the S5 alone {a}, by the "
+                f"feed-forward alone {b}: exact McNemar p = {_p_value(p_value)}",
+                hits[0] > hits[1] and p_value < 0.05)
         add("S5 beats feed-forward (N = 6): time to identification",
             f"{s5['time_to_identification_s']:.1f} s vs {ff['time_to_identification_s']:.1f} s",
             s5["time_to_identification_s"] < ff["time_to_identification_s"])
