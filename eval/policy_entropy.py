@@ -25,7 +25,7 @@ from mjx_isli.atomic import write_json
 from mjx_isli.evaluate import checkpoint_env, device_info
 from mjx_isli.networks.actor_critic import ActorCritic, to_env_action
 from mjx_isli.ppo.prober import NetworkProber, load_prober
-from mjx_isli.ppo.rollout import choose_action
+from mjx_isli.ppo.rollout import act_distribution, choose_action
 
 SEED = 0  # the episodes of `isli eval --seed 0`
 QUARTERS = 4
@@ -44,7 +44,8 @@ def entropy_by_step(env: Any, prober: NetworkProber, episodes: int, seed: int = 
         def one_step(c, k):
             state, carry, first = c
             carry, dist, _ = network.apply(params, carry, state.obs, first, method=ActorCritic.step)
-            action = choose_action(dist, k, prober.greedy)  # as policy_step chooses
+            # as policy_step chooses; the entropy is the trained policy's (temperature 1)
+            action = choose_action(act_distribution(dist, prober.temperature), k, prober.greedy)
             state = jax.vmap(env.step)(state, to_env_action(action, network.action_mode))
             return (state, carry, jnp.zeros_like(first)), dist.entropy().mean()
 

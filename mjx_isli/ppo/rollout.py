@@ -48,10 +48,10 @@ def act_distribution(dist: Any, temperature: float) -> Any:
     return dist if temperature == 1.0 else dist.tempered(temperature)
 
 
-def choose_action(dist: Any, key: jax.Array, greedy: bool, temperature: float = 1.0) -> jax.Array:
-    """The action of a policy step's distribution: its mode (argmax per head / the Gaussian's mean) where
-    ``greedy``, else a sample drawn with ``key`` at sampling ``temperature`` (``act_distribution``)."""
-    return dist.mode() if greedy else act_distribution(dist, temperature).sample(key)
+def choose_action(dist: Any, key: jax.Array, greedy: bool) -> jax.Array:
+    """The action of a policy step's distribution (``act_distribution``'s): its mode (argmax per head /
+    the Gaussian's mean) where ``greedy``, else a sample drawn with ``key``."""
+    return dist.mode() if greedy else dist.sample(key)
 
 
 def policy_step(network: ActorCritic, params: Any, carry: Any, obs: jax.Array, first: jax.Array,
