@@ -439,6 +439,19 @@ class NumpyPolicy:
             if not (isinstance(temperature, int | float) and not isinstance(temperature, bool)
                     and math.isfinite(temperature) and temperature > 0):
                 raise ValueError(f"temperature={temperature!r} is invalid: must be a finite number > 0")
+        carry, a = self._actor_output(carry, obs, first)
+        if self.action_mode == "discrete":
+            logits = a.reshape(2, -1)
+            if rng is not None:  # Gumbel-max: argmax(logits / T + G), G ~ Gumbel(0, 1), one per bin
+                logits = logits / np.float32(temperature) - np.log(-np.log(rng.random(logits.shape)))
+            action = np.argmax(logits, axis=-1).astype(np.int32)
+        else:
+            action = np.clip(np.tanh(a), np.float32(-1.0), np.float32(1.0))
+        return carry, action
+
+    def _actor_output(self, carry: tuple, obs: np.ndarray, first: bool) -> tuple[tuple, np.ndarray]:
+        """The forward pass of one checked step: (carry, the actor's last layer, (2 K,) logits of the two
+        heads in discrete mode or (2,) pre-tanh means in continuous mode)."""
         kernel, bias = self.proj
         u = self._features(obs) @ kernel + bias
         out = []
@@ -457,15 +470,7 @@ class NumpyPolicy:
         for kernel, bias in self.actor[:-1]:
             u = np.tanh(u @ kernel + bias)
         kernel, bias = self.actor[-1]
-        a = u @ kernel + bias
-        if self.action_mode == "discrete":
-            logits = a.reshape(2, -1)
-            if rng is not None:  # Gumbel-max: argmax(logits / T + G), G ~ Gumbel(0, 1), one per bin
-                logits = logits / np.float32(temperature) - np.log(-np.log(rng.random(logits.shape)))
-            action = np.argmax(logits, axis=-1).astype(np.int32)
-        else:
-            action = np.clip(np.tanh(a), np.float32(-1.0), np.float32(1.0))
-        return tuple(out), action
+        return tuple(out), u @ kernel + bias
 
     def accel(self, action: np.ndarray) -> np.ndarray:
         """Env action (2,) -> the prober's world-frame acceleration (2,) float32, m/s^2, as

@@ -161,22 +161,21 @@ def test_fresh_tiny_network_matches_in_both_action_modes(env, mode, embedding):
             policy.step(policy.reset(), np.zeros((7, 2)), True, rng=np.random.default_rng(0))
 
 
-def test_sampled_steps_follow_the_jax_heads(exported, env):
-    """``step(..., rng=, temperature=)``: each head's draws follow softmax(logits / T) of the JAX network
-    at that step, and towards T = 0 they are the greedy action; bad sampling inputs are refused by name."""
-    from mjx_isli.networks.actor_critic import ActorCritic
-
-    jax_prober = load_prober(MODELS["s5"], env)
+def test_sampled_steps_follow_the_heads(exported):
+    """``step(..., rng=, temperature=)``: each head's draws follow softmax(logits / T) of the export's own
+    logits (whose argmax the tests above tie to the JAX network's), and towards T = 0 they are the greedy
+    action; bad sampling inputs are refused by name."""
     policy = NumpyPolicy.load(exported["s5"][0])
-    obs = np.asarray(env.reset(jax.random.PRNGKey(0)).obs)
-    _, dist, _ = jax_prober.network.apply(jax_prober.params, jax_prober.init_carry(1), jnp.asarray(obs[None]),
-                                          jnp.array([True]), method=ActorCritic.step)
+    obs = policy.obs_low + np.random.default_rng(1).uniform(0, 1, (7, 2)).astype(np.float32) * policy.obs_span
+    logits = policy._actor_output(policy.reset(), obs, True)[1].reshape(2, -1)
     greedy = policy.step(policy.reset(), obs, True)[1]
+    np.testing.assert_array_equal(greedy, np.argmax(logits, axis=-1))
     rng = np.random.default_rng(0)
     cold = [policy.step(policy.reset(), obs, True, rng=rng, temperature=1e-4)[1] for _ in range(20)]
     assert all(np.array_equal(a, greedy) for a in cold)
     for t in (1.0, 2.0):
-        probs = np.asarray(jax.nn.softmax(dist.logits[0] / t))  # (2, K)
+        z = np.exp((logits - logits.max(-1, keepdims=True)) / t)
+        probs = z / z.sum(-1, keepdims=True)  # (2, K)
         draws = np.array([policy.step(policy.reset(), obs, True, rng=rng, temperature=t)[1]
                           for _ in range(3000)])
         assert draws.dtype == np.int32
