@@ -154,10 +154,10 @@ def _paired_note() -> str:
 def temperatures() -> list[str]:
     """Every pairing of the S5 and feed-forward probers (``_paired``), greedy and sampled at each
     temperature (``--temperature``), one row each, ordered by temperature (greedy first)."""
-    rows = []
     def order(pair: tuple[list[str], dict]) -> tuple:
         return pair[1].get("temperature") or 0.0, list(pair[1]["seeds"]), _device(pair[1])
 
+    rows = []
     for parts, p in sorted(_paired(), key=order):
         pool, t = p["pooled"], p.get("temperature")
         cells = ["greedy" if t is None else f"{t:g}", ", ".join(p["seeds"]), _device(p),

@@ -1,8 +1,11 @@
 import json
+import os
 
 import pytest
 
 from mjx_isli.cli import main
+
+N6 = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "pointmass-n6")
 
 
 def test_rollout_json(capsys):
@@ -25,7 +28,7 @@ def test_rollout_json(capsys):
     (["train", "--out", "never-written", "--coordinator", "localhost:1234"], "need --distributed"),
     (["eval", "--policy", "oracle", "--heartbeat-timeout", "30"], "need --distributed"),
     (["eval", "--policy", "oracle", "--temperature", "0.5"], "--temperature"),
-    (["eval", "--checkpoint", "models/pointmass-n6", "--temperature", "0"], "--temperature"),
+    (["eval", "--checkpoint", N6, "--temperature", "0"], "--temperature"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, field):
     assert main(argv) == 2
