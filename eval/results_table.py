@@ -195,11 +195,14 @@ def targets(oracle: dict) -> list[str]:
     s5_cpu = _load("eval", "results", "pointmass-n6", "summary_cpu1000.json") or {}
     ff, ff_sampled = both("pointmass-n6-ff")
     sampled_note = (lambda x: f"; sampled {_acc(x)}" if x else "")
+    # a sampled evaluation run apart from the GPU sweep (on a CPU): its episodes and device with it
+    sampled_apart = (lambda x: f"; sampled {_acc(x)} ({x['episodes']:,} episodes, {_device(x)})" if x else "")
     add("point mass N = 6, random leader: accuracy >= 0.97",
         f"{_acc_ci(s5)} ({s5['episodes']:,} episodes){sampled_note(s5_sampled)}" if s5 else "",
         s5["accuracy"] >= 0.97 if s5 else None)
+    s5_l3_sampled = _load("eval", "results", "pointmass-n6", "summary_leader3_sampled_cpu10000.json")
     add("point mass N = 6, leader = agent 3: accuracy >= 0.97",
-        f"{_acc_ci(s5_l3)} ({s5_l3['episodes']:,} episodes)" if s5_l3 else "",
+        f"{_acc_ci(s5_l3)} ({s5_l3['episodes']:,} episodes){sampled_apart(s5_l3_sampled)}" if s5_l3 else "",
         s5_l3["accuracy"] >= 0.97 if s5_l3 else None)
     if s5:
         ref = oracle[("pointmass", 6)]
@@ -208,8 +211,10 @@ def targets(oracle: dict) -> list[str]:
             f"{ratio:.2f} x" + (f"; sampled {s5_sampled['return_mean'] / ref:.2f} x" if s5_sampled else ""),
             ratio >= 0.97)
     mjx, mjx_sampled = both("mjx-n6")
+    mjx_note = (sampled_note(mjx_sampled) if mjx_sampled else
+                sampled_apart(_load("eval", "results", "mjx-n6", "summary_sampled_cpu500.json")))
     add("MJX N = 6: accuracy >= 0.95",
-        f"{_acc_ci(mjx)} (mjx-n6, fine-tuned on MJX; {mjx['episodes']:,} episodes){sampled_note(mjx_sampled)}"
+        f"{_acc_ci(mjx)} (mjx-n6, fine-tuned on MJX; {mjx['episodes']:,} episodes){mjx_note}"
         if mjx else "", mjx["accuracy"] >= 0.95 if mjx else None)
     for n in (10, 20, 30):
         model = _best_s5(n)
