@@ -122,7 +122,7 @@ def eval_command(args: argparse.Namespace) -> int:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
     summary["checkpoint"] = args.checkpoint
     summary["transfer"] = bool(args.transfer and args.checkpoint)
-    summary["sample"] = bool((args.sample or args.temperature is not None) and args.checkpoint)
+    summary["sample"] = args.checkpoint is not None and not prober.greedy  # as make_prober chose
     summary["temperature"] = prober.temperature if summary["sample"] else None
     one = None  # the belief figure's episode; every process runs it (a collective under jax.distributed)
     if args.plots:
