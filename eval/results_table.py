@@ -8,6 +8,7 @@ eval/results/<model>/summary_*.json, with the command that regenerates it; the p
 
 from __future__ import annotations
 
+import functools
 import glob
 import json
 import os
@@ -109,15 +110,26 @@ def _best_s5(n: int) -> str | None:
     return max(scored)[1] if scored else None
 
 
-def _paired() -> list[tuple[list[str], dict]]:
+@functools.cache
+def _paired() -> tuple[tuple[list[str], dict], ...]:
     """The S5 and feed-forward probers on the very same episodes (eval/paired.py), one file per device and
-    action choice: (path parts, contents) of eval/results/pointmass-n6/paired_pointmass-n6-ff_*.json."""
+    action choice: (path parts, contents) of eval/results/pointmass-n6/paired_pointmass-n6-ff_*.json, read
+    once per run (three sections use them)."""
     out = []
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "pointmass-n6",
                                               "paired_pointmass-n6-ff_*.json"))):
         parts = os.path.relpath(path, ROOT).split(os.sep)
         out.append((parts, _load(*parts)))
-    return out
+    return tuple(out)
+
+
+def _paired_returns(pool: dict) -> list[str]:
+    """The S5 and FF mean returns and the 95% interval of their paired difference, where the pairing
+    recorded returns (eval/paired.py since it does; earlier files hold the counts only)."""
+    if "return_mean" not in pool:
+        return ["-", "-", "-"]
+    lo, hi = pool["return_difference_ci95"]
+    return [*(f"{r:.0f}" for r in pool["return_mean"]), f"[{lo:.0f}, {hi:.0f}]"]
 
 
 def _paired_command(parts: list[str], p: dict) -> str:
@@ -163,7 +175,7 @@ def temperatures() -> list[str]:
         cells = ["greedy" if t is None else f"{t:g}", ", ".join(p["seeds"]), _device(p),
                  f"{pool['episodes']:,}", *(f"{a:.4f}" for a in pool["accuracy"]),
                  f"{pool['only_first']:,}", f"{pool['only_second']:,}", _p_value(pool["mcnemar_exact_p"]),
-                 f"`{_paired_command(parts, p)}`"]
+                 *_paired_returns(pool), f"`{_paired_command(parts, p)}`"]
         rows.append("| " + " | ".join(cells) + " |")
     if not rows:
         return []
@@ -171,9 +183,11 @@ def temperatures() -> list[str]:
             "Both probers on the very same episodes (eval/paired.py): greedy (the argmax of each action "
             "head), or both sampling from logits / T (`--temperature T`; T = 1 is the policy as PPO "
             "trained it, `--sample`). S5 alone / FF alone: the episodes that only that prober identifies; "
-            "p: the two-sided exact McNemar test on them.", "",
+            "p: the two-sided exact McNemar test on them. Returns: the mean episode return of each, and a "
+            "95% interval for the mean of the paired differences S5 - FF (- where the file predates "
+            "them).", "",
             "| temperature | seeds | device | episodes | S5 | feed-forward | S5 alone | FF alone | p | "
-            "command |", "|" + " --- |" * 10, *rows, ""]
+            "S5 return | FF return | S5 - FF return | command |", "|" + " --- |" * 13, *rows, ""]
 
 
 def targets(oracle: dict) -> list[str]:

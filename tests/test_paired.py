@@ -16,6 +16,20 @@ def test_paired_counts(repo_script):
     assert c["mcnemar_exact_p"] == pytest.approx(2 / 32)
     with pytest.raises(ValueError, match="equal 1-D"):
         paired.paired_counts(a, b[:4])
+    assert "return_mean" not in c
+
+
+def test_paired_returns(repo_script):
+    paired = repo_script("eval/paired.py")
+    hit = np.ones(4, bool)
+    c = paired.paired_counts(hit, hit, [10.0, 20.0, 30.0, 40.0], [9.0, 17.0, 31.0, 35.0])
+    assert c["return_mean"] == [25.0, 23.0]
+    half = 1.96 * np.sqrt(20 / 3) / 2  # differences 1, 3, -1, 5: mean 2, sample std sqrt(20 / 3)
+    assert c["return_difference_ci95"] == pytest.approx([2 - half, 2 + half])
+    with pytest.raises(ValueError, match="both probers"):
+        paired.paired_counts(hit, hit, [1.0] * 4, None)
+    with pytest.raises(ValueError, match="one per episode"):
+        paired.paired_counts(hit, hit, [1.0] * 3, [1.0] * 4)
 
 
 def test_shipped_probers_on_the_same_episodes(repo_script, tmp_path):
@@ -28,6 +42,8 @@ def test_shipped_probers_on_the_same_episodes(repo_script, tmp_path):
     assert seed["both"] + seed["only_first"] + seed["only_second"] + seed["neither"] == 4
     hits = (seed["both"] + seed["only_first"], seed["both"] + seed["only_second"])
     assert seed["accuracy"] == [hits[0] / 4, hits[1] / 4]
+    lo, hi = seed["return_difference_ci95"]
+    assert len(seed["return_mean"]) == 2 and lo <= seed["return_mean"][0] - seed["return_mean"][1] <= hi
     assert (result["n_agents"], result["backend"], result["device"]["platform"]) == (6, "pointmass", "cpu")
     assert (result["greedy"], result["temperature"]) == (True, None)
 
