@@ -51,7 +51,7 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray, return_a: np.ndarray | N
             raise ValueError(f"returns of shapes {ret_a.shape} and {ret_b.shape}: expected {hit_a.shape}, "
                              "one per episode")
         diff = ret_a - ret_b
-        half = 1.96 * float(np.std(diff, ddof=1)) / np.sqrt(n) if n > 1 else float("nan")
+        half = 1.96 * float(np.std(diff, ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
         out["return_mean"] = [float(ret_a.mean()), float(ret_b.mean())]
         out["return_difference_ci95"] = [float(diff.mean()) - half, float(diff.mean()) + half]
     return out
