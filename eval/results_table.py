@@ -123,6 +123,20 @@ def _paired() -> tuple[tuple[list[str], dict], ...]:
     return tuple(out)
 
 
+def _sampled_summary(model: str, leader: int | None = None) -> dict | None:
+    """The largest evaluation of ``model`` on its own backend that sampled the policy as trained (``--sample``
+    or ``--temperature 1``) with the leader ``leader`` (None: random), wherever it was run: the GPU sweep's
+    summary_sampled.json, or one run apart from it (e.g. on a CPU) under another name; None if there is
+    none. Ties in size go to the first name in sorted order."""
+    found = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json"))):
+        s = _load(*os.path.relpath(path, ROOT).split(os.sep))
+        if (s and s.get("sample") and s.get("temperature", 1.0) in (None, 1.0) and s.get("leader") == leader
+                and not s.get("transfer")):
+            found.append(s)
+    return max(found, key=lambda s: s["episodes"], default=None)
+
+
 def _paired_returns(pool: dict) -> list[str]:
     """The S5 and FF mean returns and the 95% interval of their paired difference, where the pairing
     recorded returns (eval/paired.py since it does; earlier files hold the counts only)."""
@@ -214,7 +228,7 @@ def targets(oracle: dict) -> list[str]:
     add("point mass N = 6, random leader: accuracy >= 0.97",
         f"{_acc_ci(s5)} ({s5['episodes']:,} episodes){sampled_note(s5_sampled)}" if s5 else "",
         s5["accuracy"] >= 0.97 if s5 else None)
-    s5_l3_sampled = _load("eval", "results", "pointmass-n6", "summary_leader3_sampled_cpu10000.json")
+    s5_l3_sampled = _sampled_summary("pointmass-n6", leader=3)
     add("point mass N = 6, leader = agent 3: accuracy >= 0.97",
         f"{_acc_ci(s5_l3)} ({s5_l3['episodes']:,} episodes){sampled_apart(s5_l3_sampled)}" if s5_l3 else "",
         s5_l3["accuracy"] >= 0.97 if s5_l3 else None)
@@ -225,8 +239,7 @@ def targets(oracle: dict) -> list[str]:
             f"{ratio:.2f} x" + (f"; sampled {s5_sampled['return_mean'] / ref:.2f} x" if s5_sampled else ""),
             ratio >= 0.97)
     mjx, mjx_sampled = both("mjx-n6")
-    mjx_note = (sampled_note(mjx_sampled) if mjx_sampled else
-                sampled_apart(_load("eval", "results", "mjx-n6", "summary_sampled_cpu500.json")))
+    mjx_note = sampled_note(mjx_sampled) if mjx_sampled else sampled_apart(_sampled_summary("mjx-n6"))
     add("MJX N = 6: accuracy >= 0.95",
         f"{_acc_ci(mjx)} (mjx-n6, fine-tuned on MJX; {mjx['episodes']:,} episodes){mjx_note}"
         if mjx else "", mjx["accuracy"] >= 0.95 if mjx else None)
