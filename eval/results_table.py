@@ -124,10 +124,10 @@ def _paired() -> tuple[tuple[list[str], dict], ...]:
 
 
 def _sampled_summary(model: str, leader: int | None = None) -> dict | None:
-    """The largest evaluation of ``model`` on its own backend that sampled the policy as trained (``--sample``
-    or ``--temperature 1``) with the leader ``leader`` (None: random), wherever it was run: the GPU sweep's
-    summary_sampled.json, or one run apart from it (e.g. on a CPU) under another name; None if there is
-    none. Ties in size go to the first name in sorted order."""
+    """The largest evaluation of ``model`` on its own backend (not a ``--transfer``) that sampled the policy
+    as trained (``--sample`` or ``--temperature 1``) with the leader ``leader`` (None: random), wherever it
+    was run: the GPU sweep's summary_sampled.json, or one run apart from it (e.g. on a CPU) under another
+    name; None if there is none. Ties in size go to the first name in sorted order."""
     found = []
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json"))):
         s = _load(*os.path.relpath(path, ROOT).split(os.sep))
