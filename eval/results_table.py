@@ -130,8 +130,8 @@ def _sampled_summary(model: str, leader: int | None = None) -> dict | None:
     name; None if there is none. Ties in size go to the first name in sorted order."""
     found = []
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json"))):
-        s = _load(*os.path.relpath(path, ROOT).split(os.sep))
-        if (s and s.get("sample") and s.get("temperature", 1.0) in (None, 1.0) and s.get("leader") == leader
+        s = _load(os.path.relpath(path, ROOT))
+        if (s.get("sample") and s.get("temperature", 1.0) in (None, 1.0) and s.get("leader") == leader
                 and not s.get("transfer")):
             found.append(s)
     return max(found, key=lambda s: s["episodes"], default=None)
