@@ -3,7 +3,8 @@
     python eval/model_card.py models/pointmass-n6 --hardware "..." --command "isli train ..." \
         --eval eval/results/pointmass-n6/summary_random.json eval/results/pointmass-n6/summary_leader3.json
 
-Every figure in the card is read from those files: nothing is typed in by hand.
+Every figure in the card is read from those files: nothing is typed in by hand. Without --hardware or
+--command, the card keeps the current card's row (regenerating it with another evaluation).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
+from mjx_isli.evaluate import action_mode
 from mjx_isli.ppo.config import PPOConfig
 from mjx_isli.provenance import (
     ROOT,
@@ -105,6 +107,21 @@ def _in_all(meta: dict, model_dir: str | None = None) -> str:
     return "" if total is None else f"; {total:,} env steps in all"
 
 
+def kept_fields(model_dir: str) -> dict[str, str]:
+    """The hand-given rows of the model's current MODEL_CARD.md, ``hardware`` and ``command`` (its
+    reproduce row without the backquotes), so that a card regenerated with new evaluations keeps them."""
+    path = os.path.join(model_dir, "MODEL_CARD.md")
+    if not os.path.exists(path):
+        return {}
+    rows = {}
+    with open(path) as f:
+        for line in f:
+            field, sep, value = line.strip().removeprefix("| ").removesuffix(" |").partition(" | ")
+            if sep and field in ("hardware", "reproduce"):
+                rows["hardware" if field == "hardware" else "command"] = value.strip("`")
+    return rows
+
+
 def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
     with open(os.path.join(model_dir, "meta.json")) as f:
         meta = json.load(f)
@@ -142,7 +159,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         leader = "random per episode" if s["leader"] is None else f"fixed, agent {s['leader']}"
         tti = s["time_to_identification_s"]
         median = s.get("time_to_identification_median_s")
-        sample = bool(s.get("sample"))
+        mode, flag = action_mode(s)
         terms = s.get("return_by_term")
         lines += [
             f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}"
@@ -150,7 +167,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
                if s.get("transfer") else ""),
             "",
             f"- accuracy {s['accuracy']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
-            + ("(sampled actions)" if sample else "(greedy actions)"),
+            + f"({mode or 'greedy'} actions)",
             f"- return {s['return_mean']:.1f} +- {s['return_std']:.1f}"
             + (" (" + ", ".join(f"{k} {v:.0f}" for k, v in terms.items()) + ")" if terms else ""),
             f"- time to identification {tti:.1f} s (identified episodes)" if tti is not None
@@ -162,7 +179,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
             f"- command: `isli eval --checkpoint {model_dir} --episodes {s['episodes']}"
             + ("" if s["leader"] is None else f" --leader {s['leader']}") + f" --seed {s['seed']}"
             + (f" --backend {s['backend']} --transfer" if s.get("transfer") else "")
-            + (" --sample" if sample else "") + "`",
+            + flag + "`",
             "",
         ]
     return "\n".join(lines)
@@ -171,11 +188,17 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model_dir")
-    ap.add_argument("--hardware", required=True, help="where it was trained, e.g. 'NVIDIA H100 80GB HBM3'")
-    ap.add_argument("--command", required=True, help="the command that reproduces the training")
+    ap.add_argument("--hardware", help="where it was trained, e.g. 'NVIDIA H100 80GB HBM3' (default: the "
+                    "current card's)")
+    ap.add_argument("--command", help="the command that reproduces the training (default: the current "
+                    "card's)")
     ap.add_argument("--eval", nargs="*", default=[], help="summary.json files of `isli eval`")
     args = ap.parse_args()
-    text = card(args.model_dir, args.hardware, args.command, args.eval)
+    kept = kept_fields(args.model_dir)
+    for field in ("hardware", "command"):
+        if getattr(args, field) is None and field not in kept:
+            ap.error(f"--{field} is needed: {args.model_dir} has no MODEL_CARD.md row to keep it from")
+    text = card(args.model_dir, args.hardware or kept["hardware"], args.command or kept["command"], args.eval)
     atomic_write(os.path.join(args.model_dir, "MODEL_CARD.md"), lambda f: f.write(text))
     print(text)
 

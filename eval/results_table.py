@@ -14,6 +14,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
+from mjx_isli.evaluate import action_mode
 from mjx_isli.provenance import all_env_steps, parse_jsonl
 from mjx_isli.stats import mcnemar_exact
 
@@ -386,7 +387,8 @@ def pooling() -> list[str]:
             flat_steps = all_env_steps(f"models/{flat_model}") if _model_meta(flat_model) else None
             flat_cell = f"{_acc(flat)} ({flat_steps / 1e6:.0f} M steps)" if flat_steps else _acc(flat)
             device = _device(s)
-            rows.append(f"| {model}{' (sampled)' if s.get('sample') else ''} | {meta['n_agents']} | "
+            mode = action_mode(s)[0]
+            rows.append(f"| {model}{f' ({mode})' if mode else ''} | {meta['n_agents']} | "
                         f"{s['n_agents']} | {'' if steps is None else f'{steps / 1e6:.0f} M'} | "
                         f"{s['episodes']:,}, {device} | {_acc_ci(s)} | {flat_cell if flat else ''} |")
     if not rows:
@@ -437,13 +439,13 @@ def main() -> None:
         model = os.path.basename(os.path.dirname(path))
         with open(path) as f:
             s = json.load(f)
-        transfer, sample = bool(s.get("transfer")), bool(s.get("sample"))
+        transfer, (mode, flag) = bool(s.get("transfer")), action_mode(s)
         cmd = (f"isli eval --checkpoint models/{model} --backend {s['backend']} --n {s['n_agents']} "
                f"--episodes {s['episodes']} --seed {s['seed']}"
                + ("" if s.get("leader") is None else f" --leader {s['leader']}")
-               + (" --transfer" if transfer else "") + (" --sample" if sample else ""))
+               + (" --transfer" if transfer else "") + flag)
         trained_n = _model_meta(model).get("n_agents", s["n_agents"])
-        label = (model + (" (trained on point masses)" if transfer else "") + (" (sampled)" if sample else "")
+        label = (model + (" (trained on point masses)" if transfer else "") + (f" ({mode})" if mode else "")
                  + (f" (trained at N = {trained_n})" if trained_n != s["n_agents"] else ""))
         rows.append(_row(s, label, cmd, _training(model), oracle))
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "baselines", "*.json"))):
@@ -472,7 +474,7 @@ def main() -> None:
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
     lines += ["", *targets(oracle), *temperatures(), *return_terms(), *misses(), *memory(), *pooling()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
-    print("\n".join(lines))
+    print(f"wrote eval/RESULTS.md: {len(rows)} rows in the main table, {len(lines)} lines")
 
 
 if __name__ == "__main__":

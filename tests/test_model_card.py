@@ -152,3 +152,13 @@ def test_a_tree_without_some_probers_is_not_local_changes(tmp_path):
     (tmp_path / "pkg" / "a.py").write_text("x = 2\n")
     assert provenance.code_identity(tmp_path)["dirty"] is True
     assert provenance.code_identity(tmp_path / "pkg")["commit"] is None  # not the top of its checkout
+
+
+def test_a_regenerated_card_keeps_its_hand_given_rows(repo_script, tmp_path):
+    model_card = repo_script("eval/model_card.py")
+    assert model_card.kept_fields(str(tmp_path)) == {}  # no card yet: both must be given
+    (tmp_path / "MODEL_CARD.md").write_text(
+        "# Model card: m\n\n| field | value |\n| --- | --- |\n| hardware | one NVIDIA H100 80GB HBM3 |\n"
+        "| reproduce | `isli train --preset fast --out runs/m (a | b)` |\n")
+    assert model_card.kept_fields(str(tmp_path)) == {
+        "hardware": "one NVIDIA H100 80GB HBM3", "command": "isli train --preset fast --out runs/m (a | b)"}
