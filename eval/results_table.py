@@ -132,8 +132,7 @@ def _sampled_summary(model: str, leader: int | None = None) -> dict | None:
     found = []
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json"))):
         s = _load(os.path.relpath(path, ROOT))
-        if (s.get("sample") and s.get("temperature", 1.0) in (None, 1.0) and s.get("leader") == leader
-                and not s.get("transfer")):
+        if action_mode(s)[0] == "sampled" and s.get("leader") == leader and not s.get("transfer"):
             found.append(s)
     return max(found, key=lambda s: s["episodes"], default=None)
 
