@@ -113,12 +113,13 @@ def kept_fields(model_dir: str) -> dict[str, str]:
     path = os.path.join(model_dir, "MODEL_CARD.md")
     if not os.path.exists(path):
         return {}
+    kept = {"hardware": "hardware", "reproduce": "command"}  # card row -> main()'s argument
     rows = {}
     with open(path) as f:
         for line in f:
             field, sep, value = line.strip().removeprefix("| ").removesuffix(" |").partition(" | ")
-            if sep and field in ("hardware", "reproduce"):
-                rows["hardware" if field == "hardware" else "command"] = value.strip("`")
+            if sep and field in kept:
+                rows[kept[field]] = value.strip("`")
     return rows
 
 
