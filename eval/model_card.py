@@ -14,10 +14,10 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.evaluate import action_mode
 from mjx_isli.ppo.config import PPOConfig
 from mjx_isli.provenance import (
     ROOT,
+    action_mode,
     all_env_steps,
     commit_with_checkpoint,
     commit_with_sources,

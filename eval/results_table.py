@@ -14,8 +14,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.evaluate import action_mode
-from mjx_isli.provenance import all_env_steps, parse_jsonl
+from mjx_isli.provenance import action_mode, all_env_steps, parse_jsonl
 from mjx_isli.stats import mcnemar_exact
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -90,19 +90,6 @@ def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64
     return summary, result
 
 
-def action_mode(summary: dict[str, Any]) -> tuple[str, str]:
-    """How the prober of an ``eval_command`` summary chose its actions, as a label and as the ``isli eval``
-    flag that repeats it: greedy ``("", "")``; sampled as trained, ``("sampled", " --sample")``; sampled at
-    another temperature T, ``("sampled at T = 2", " --temperature 2")``. A summary from before
-    ``temperature`` was recorded sampled at 1 (``--sample`` was the only way to sample then)."""
-    if not summary.get("sample"):
-        return "", ""
-    t = summary.get("temperature")
-    if t is None or t == 1.0:
-        return "sampled", " --sample"
-    return f"sampled at T = {t:g}", f" --temperature {t:g}"
-
-
 def add_eval_parser(subparsers: Any) -> argparse.ArgumentParser:
     from mjx_isli.cli import add_prober_args, add_scenario_args
 

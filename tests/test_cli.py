@@ -65,12 +65,3 @@ def test_checkpoint_env_is_the_checkpoints_own():
     meta, env = checkpoint_env(os.path.join(root, "models", "mjx-n6"))
     assert (meta["backend"], meta["n_agents"]) == ("mjx", 6)
     assert (env.backend, env.n_agents) == ("mjx", 6) and env.cfg.to_dict() == meta["scenario"]
-
-
-def test_a_summary_names_how_its_prober_chose_its_actions():
-    from mjx_isli.evaluate import action_mode
-
-    assert action_mode({"sample": False, "temperature": None}) == ("", "")
-    assert action_mode({"sample": True}) == ("sampled", " --sample")  # written before temperature was
-    assert action_mode({"sample": True, "temperature": 1.0}) == ("sampled", " --sample")
-    assert action_mode({"sample": True, "temperature": 2.0}) == ("sampled at T = 2", " --temperature 2")

@@ -1,5 +1,5 @@
-"""eval/model_card.py and provenance.commit_with_sources: a card names a commit only where the sources
-prove it."""
+"""eval/model_card.py and provenance: a card names a commit only where the sources prove it, and the flag
+that repeats an evaluation's action mode."""
 
 import json
 import subprocess
@@ -162,3 +162,11 @@ def test_a_regenerated_card_keeps_its_hand_given_rows(repo_script, tmp_path):
         "| reproduce | `isli train --preset fast --out runs/m (a | b)` |\n")
     assert model_card.kept_fields(str(tmp_path)) == {
         "hardware": "one NVIDIA H100 80GB HBM3", "command": "isli train --preset fast --out runs/m (a | b)"}
+
+
+def test_a_summary_names_how_its_prober_chose_its_actions():
+    mode = provenance.action_mode
+    assert mode({"sample": False, "temperature": None}) == ("", "")
+    assert mode({"sample": True}) == ("sampled", " --sample")  # written before temperature was recorded
+    assert mode({"sample": True, "temperature": 1.0}) == ("sampled", " --sample")
+    assert mode({"sample": True, "temperature": 2.0}) == ("sampled at T = 2", " --temperature 2")

@@ -1,5 +1,8 @@
-"""Packaging: the wheel lists every subpackage and ships the MJCF assets where scene.py finds them."""
+"""Packaging: the wheel lists every subpackage and ships the MJCF assets where scene.py finds them; the
+report scripts' modules import no more than they need."""
 
+import subprocess
+import sys
 import tomllib
 import types
 from pathlib import Path
@@ -31,3 +34,13 @@ def test_an_installed_package_finds_its_assets(tmp_path, monkeypatch):
     monkeypatch.setattr(scene.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(FileNotFoundError, match="no-checkout"):
         scene.assets_dir(tmp_path / "no-checkout")
+
+
+@pytest.mark.parametrize("modules, absent", [
+    ("mjx_isli.provenance, mjx_isli.stats, mjx_isli.atomic", "jax"),  # eval/results_table.py
+    ("mjx_isli.provenance, mjx_isli.ppo.config", "mujoco"),  # eval/model_card.py
+])
+def test_the_report_scripts_modules_import_no_jax_or_no_mujoco(modules, absent):
+    code = f"import sys, {modules}; print({absent!r} in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "False"
