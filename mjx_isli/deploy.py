@@ -232,6 +232,14 @@ def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
 
 # -- numpy policy ------------------------------------------------------------------------------------
 
+def check_temperature(temperature: Any, field: str = "temperature") -> None:
+    """ValueError naming ``field`` unless ``temperature`` is a finite number > 0: a sampling temperature,
+    here and in the JAX prober (``ppo/prober.py``, as ``--temperature``)."""
+    if not (isinstance(temperature, int | float) and not isinstance(temperature, bool)
+            and math.isfinite(temperature) and temperature > 0):
+        raise ValueError(f"{field}={temperature!r} is invalid: must be a finite number > 0")
+
+
 def _layer_norm(x: np.ndarray, scale: np.ndarray, bias: np.ndarray) -> np.ndarray:
     """flax ``nn.LayerNorm`` (use_fast_variance: var = E[x^2] - E[x]^2, clipped at 0) over the last axis."""
     mean = x.mean()
@@ -436,9 +444,7 @@ class NumpyPolicy:
                                  f"action_mode={self.action_mode!r} (its standard deviation is not exported)")
             if not isinstance(rng, np.random.Generator):
                 raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-            if not (isinstance(temperature, int | float) and not isinstance(temperature, bool)
-                    and math.isfinite(temperature) and temperature > 0):
-                raise ValueError(f"temperature={temperature!r} is invalid: must be a finite number > 0")
+            check_temperature(temperature)
         carry, a = self._actor_output(carry, obs, first)
         if self.action_mode == "discrete":
             logits = a.reshape(2, -1)

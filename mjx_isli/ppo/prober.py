@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_isli.deploy import check_temperature
 from mjx_isli.networks.actor_critic import (
     ActorCritic,
     init_params,
@@ -37,7 +38,7 @@ class NetworkProber:
     privileged = False
 
     def __init__(self, network: ActorCritic, params: Any, greedy: bool, name: str, temperature: float = 1.0):
-        check_temperature(temperature)
+        check_temperature(temperature, "--temperature")
         self.network, self.params, self.greedy, self.name = network, params, greedy, name
         self.temperature = float(temperature)
 
@@ -57,13 +58,6 @@ class NetworkProber:
         """Greedy one step, pure in (params, carry, obs, first): -> carry, action (B, 2)."""
         carry, dist, _ = self.network.apply(params, carry, obs, first, method=ActorCritic.step)
         return carry, to_env_action(dist.mode(), self.network.action_mode)
-
-
-def check_temperature(temperature: float) -> None:
-    """ValueError naming ``--temperature`` unless it is a finite number > 0."""
-    if not (isinstance(temperature, (int, float)) and not isinstance(temperature, bool)
-            and np.isfinite(temperature) and temperature > 0):
-        raise ValueError(f"--temperature={temperature!r} is invalid: must be a finite number > 0")
 
 
 def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | None = None,
