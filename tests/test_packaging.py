@@ -1,5 +1,5 @@
 """Packaging: the wheel lists every subpackage and ships the MJCF assets where scene.py finds them; the
-report scripts' modules import no more than they need."""
+report scripts (eval/results_table.py, eval/model_card.py) import no more than they need."""
 
 import subprocess
 import sys
@@ -36,11 +36,9 @@ def test_an_installed_package_finds_its_assets(tmp_path, monkeypatch):
         scene.assets_dir(tmp_path / "no-checkout")
 
 
-@pytest.mark.parametrize("modules, absent", [
-    ("mjx_isli.provenance, mjx_isli.stats, mjx_isli.atomic", "jax"),  # eval/results_table.py
-    ("mjx_isli.provenance, mjx_isli.ppo.config", "mujoco"),  # eval/model_card.py
-])
-def test_the_report_scripts_modules_import_no_jax_or_no_mujoco(modules, absent):
-    code = f"import sys, {modules}; print({absent!r} in sys.modules)"
+@pytest.mark.parametrize("script, absent", [("results_table", "jax"), ("model_card", "mujoco")])
+def test_the_report_scripts_import_no_jax_or_no_mujoco(script, absent):
+    """They read JSON and write Markdown: no accelerator backend to start, no MJX to import."""
+    code = f"import sys; sys.path.insert(0, 'eval'); import {script}; print({absent!r} in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "False"
