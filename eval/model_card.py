@@ -17,12 +17,12 @@ from mjx_isli.atomic import atomic_write
 from mjx_isli.ppo.config import PPOConfig
 from mjx_isli.provenance import (
     ROOT,
-    action_mode,
     all_env_steps,
     commit_with_checkpoint,
     commit_with_sources,
     lineage_env_steps,
     parse_jsonl,
+    sampling_label,
 )
 
 
@@ -160,7 +160,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         leader = "random per episode" if s["leader"] is None else f"fixed, agent {s['leader']}"
         tti = s["time_to_identification_s"]
         median = s.get("time_to_identification_median_s")
-        mode, flag = action_mode(s)
+        mode, flag = sampling_label(s)
         terms = s.get("return_by_term")
         lines += [
             f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}"

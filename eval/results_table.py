@@ -14,7 +14,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.provenance import action_mode, all_env_steps, parse_jsonl
+from mjx_isli.provenance import all_env_steps, parse_jsonl, sampling_label
 from mjx_isli.stats import mcnemar_exact
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -131,7 +131,7 @@ def _sampled_summary(model: str, leader: int | None = None) -> dict | None:
     found = []
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json"))):
         s = _load(os.path.relpath(path, ROOT))
-        if action_mode(s)[0] == "sampled" and s.get("leader") == leader and not s.get("transfer"):
+        if sampling_label(s)[0] == "sampled" and s.get("leader") == leader and not s.get("transfer"):
             found.append(s)
     return max(found, key=lambda s: s["episodes"], default=None)
 
@@ -385,7 +385,7 @@ def pooling() -> list[str]:
             flat_steps = all_env_steps(f"models/{flat_model}") if _model_meta(flat_model) else None
             flat_cell = f"{_acc(flat)} ({flat_steps / 1e6:.0f} M steps)" if flat_steps else _acc(flat)
             device = _device(s)
-            mode = action_mode(s)[0]
+            mode = sampling_label(s)[0]
             rows.append(f"| {model}{f' ({mode})' if mode else ''} | {meta['n_agents']} | "
                         f"{s['n_agents']} | {'' if steps is None else f'{steps / 1e6:.0f} M'} | "
                         f"{s['episodes']:,}, {device} | {_acc_ci(s)} | {flat_cell if flat else ''} |")
@@ -437,7 +437,7 @@ def main() -> None:
         model = os.path.basename(os.path.dirname(path))
         with open(path) as f:
             s = json.load(f)
-        transfer, (mode, flag) = bool(s.get("transfer")), action_mode(s)
+        transfer, (mode, flag) = bool(s.get("transfer")), sampling_label(s)
         cmd = (f"isli eval --checkpoint models/{model} --backend {s['backend']} --n {s['n_agents']} "
                f"--episodes {s['episodes']} --seed {s['seed']}"
                + ("" if s.get("leader") is None else f" --leader {s['leader']}")

@@ -1,7 +1,7 @@
 """Which code produced a result: the git commit of the checkout (when there is one) and a SHA-256 over
 the package's sources, which identifies the code also where there is no git, as on the GPU machine's
 copy of the working tree. Recorded by ``isli bench`` (``git``) and in every checkpoint's metadata
-(``code``). Also how an evaluation's prober chose its actions (``action_mode``), for the tables and
+(``code``). Also how an evaluation's prober chose its actions (``sampling_label``), for the tables and
 cards that repeat its command: a module without JAX, so that they import none."""
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
     return stages
 
 
-def action_mode(summary: dict[str, Any]) -> tuple[str, str]:
+def sampling_label(summary: dict[str, Any]) -> tuple[str, str]:
     """How the prober of an ``eval_command`` summary chose its actions, as a label and as the ``isli eval``
     flag that repeats it: greedy ``("", "")``; sampled as trained, ``("sampled", " --sample")``; sampled at
     another temperature T, ``("sampled at T = 2", " --temperature 2")``. A summary from before

@@ -165,7 +165,7 @@ def test_a_regenerated_card_keeps_its_hand_given_rows(repo_script, tmp_path):
 
 
 def test_a_summary_names_how_its_prober_chose_its_actions():
-    mode = provenance.action_mode
+    mode = provenance.sampling_label
     assert mode({"sample": False, "temperature": None}) == ("", "")
     assert mode({"sample": True}) == ("sampled", " --sample")  # written before temperature was recorded
     assert mode({"sample": True, "temperature": 1.0}) == ("sampled", " --sample")
