@@ -1,8 +1,9 @@
 """Which code produced a result: the git commit of the checkout (when there is one) and a SHA-256 over
 the package's sources, which identifies the code also where there is no git, as on the GPU machine's
 copy of the working tree. Recorded by ``isli bench`` (``git``) and in every checkpoint's metadata
-(``code``). Also how an evaluation's prober chose its actions (``sampling_label``), for the tables and
-cards that repeat its command: a module without JAX, so that they import none."""
+(``code``). Also how an evaluation's prober chose its actions (``sampling_label``) and the command that
+repeats it (``eval_command``), for the tables and cards that quote it: a module without JAX, so that they
+import none."""
 
 from __future__ import annotations
 
@@ -201,3 +202,14 @@ def sampling_label(summary: dict[str, Any]) -> tuple[str, str]:
     if t is None or t == 1.0:
         return "sampled", " --sample"
     return f"sampled at T = {t:g}", f" --temperature {t:g}"
+
+
+def eval_command(model: str, summary: dict[str, Any]) -> str:
+    """The ``isli eval`` command that wrote ``summary`` for the prober in models/``model``, every setting
+    spelled out (backend, N, episodes, seed, leader, transfer, sampling), as eval/RESULTS.md quotes it and
+    eval/refresh_cpu.py re-runs it."""
+    s = summary
+    return (f"isli eval --checkpoint models/{model} --backend {s['backend']} --n {s['n_agents']} "
+            f"--episodes {s['episodes']} --seed {s['seed']}"
+            + ("" if s.get("leader") is None else f" --leader {s['leader']}")
+            + (" --transfer" if s.get("transfer") else "") + sampling_label(s)[1])
