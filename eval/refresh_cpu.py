@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 
-from mjx_isli.provenance import ROOT, eval_command
+from mjx_isli.provenance import ROOT, repeat_command
 
 
 def _load(path: str) -> dict:
@@ -71,7 +71,7 @@ def eval_jobs(name: str) -> list[tuple[list[str], str]]:
     for path in summaries(name):
         s = _load(path)
         if _on_cpu(s):
-            jobs.append((shlex.split(eval_command(name, s)) + ["--no-progress"], path))
+            jobs.append((shlex.split(repeat_command(name, s)) + ["--no-progress"], path))
     return jobs
 
 

@@ -14,7 +14,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.provenance import all_env_steps, eval_command, parse_jsonl, sampling_label
+from mjx_isli.provenance import all_env_steps, parse_jsonl, repeat_command, sampling_label
 from mjx_isli.stats import mcnemar_exact
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -437,7 +437,7 @@ def main() -> None:
         model = os.path.basename(os.path.dirname(path))
         with open(path) as f:
             s = json.load(f)
-        transfer, mode, cmd = bool(s.get("transfer")), sampling_label(s)[0], eval_command(model, s)
+        transfer, mode, cmd = bool(s.get("transfer")), sampling_label(s)[0], repeat_command(model, s)
         trained_n = _model_meta(model).get("n_agents", s["n_agents"])
         label = (model + (" (trained on point masses)" if transfer else "") + (f" ({mode})" if mode else "")
                  + (f" (trained at N = {trained_n})" if trained_n != s["n_agents"] else ""))

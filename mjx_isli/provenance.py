@@ -2,8 +2,8 @@
 the package's sources, which identifies the code also where there is no git, as on the GPU machine's
 copy of the working tree. Recorded by ``isli bench`` (``git``) and in every checkpoint's metadata
 (``code``). Also how an evaluation's prober chose its actions (``sampling_label``) and the command that
-repeats it (``eval_command``), for the tables and cards that quote it: a module without JAX, so that they
-import none."""
+repeats the evaluation (``repeat_command``), for the tables and cards that quote it: a module without
+JAX, so that they import none."""
 
 from __future__ import annotations
 
@@ -192,7 +192,7 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
 
 
 def sampling_label(summary: dict[str, Any]) -> tuple[str, str]:
-    """How the prober of an ``eval_command`` summary chose its actions, as a label and as the ``isli eval``
+    """How the prober of an ``isli eval`` summary chose its actions, as a label and as the ``isli eval``
     flag that repeats it: greedy ``("", "")``; sampled as trained, ``("sampled", " --sample")``; sampled at
     another temperature T, ``("sampled at T = 2", " --temperature 2")``. A summary from before
     ``temperature`` was recorded sampled at 1 (``--sample`` was the only way to sample then)."""
@@ -204,7 +204,7 @@ def sampling_label(summary: dict[str, Any]) -> tuple[str, str]:
     return f"sampled at T = {t:g}", f" --temperature {t:g}"
 
 
-def eval_command(model: str, summary: dict[str, Any]) -> str:
+def repeat_command(model: str, summary: dict[str, Any]) -> str:
     """The ``isli eval`` command that wrote ``summary`` for the prober in models/``model``, every setting
     spelled out (backend, N, episodes, seed, leader, transfer, sampling), as eval/RESULTS.md quotes it and
     eval/refresh_cpu.py re-runs it."""

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from mjx_isli.provenance import eval_command
+from mjx_isli.provenance import repeat_command
 
 CPU = {"platform": "cpu", "device_kind": "cpu"}
 GPU = {"platform": "gpu", "device_kind": "NVIDIA H100 80GB HBM3"}
@@ -59,10 +59,10 @@ def tree(tmp_path, repo_script, monkeypatch):
 
 def test_the_table_command_spells_out_every_setting():
     s = _summary(CPU, 1000, seed=2, leader=3, sample=True, temperature=2.0, transfer=True, backend="mjx")
-    assert eval_command("m", s) == ("isli eval --checkpoint models/m --backend mjx --n 6 --episodes 1000 "
-                                    "--seed 2 --leader 3 --transfer --temperature 2")
-    assert eval_command("m", _summary(CPU)) == ("isli eval --checkpoint models/m --backend pointmass --n 6 "
-                                                "--episodes 10000 --seed 0")
+    assert repeat_command("m", s) == ("isli eval --checkpoint models/m --backend mjx --n 6 --episodes 1000 "
+                                      "--seed 2 --leader 3 --transfer --temperature 2")
+    assert repeat_command("m", _summary(CPU)) == ("isli eval --checkpoint models/m --backend pointmass "
+                                                  "--n 6 --episodes 10000 --seed 0")
 
 
 def test_summaries_gpu_first_then_in_the_cards_order(tree):
