@@ -156,10 +156,23 @@ def _p_value(p: float) -> str:
     return f"{p:.2f}" if p >= 0.01 else f"{p:.1e}"
 
 
+def _pooled(pairs: list[dict]) -> tuple[int, int, int, list[float], float]:
+    """Pairings of disjoint seeds on one device, pooled: episodes, those that only the first prober
+    identifies, those only the second, both accuracies, and the exact McNemar p-value of the pooled split."""
+    seeds = [s for p in pairs for s in p["seeds"]]
+    if len(set(seeds)) < len(seeds) or len({_device(p) for p in pairs}) > 1:
+        raise ValueError(f"pairings of seeds {seeds} on {sorted({_device(p) for p in pairs})}: pooling needs "
+                         "disjoint seeds on one device")
+    pools = [p["pooled"] for p in pairs]
+    n, a, b = (sum(x[k] for x in pools) for k in ("episodes", "only_first", "only_second"))
+    hits = [sum(x["accuracy"][i] * x["episodes"] for x in pools) / n for i in (0, 1)]
+    return n, a, b, hits, mcnemar_exact(a, b)
+
+
 def _paired_note() -> str:
     """The greedy pairings of the S5 and feed-forward probers, each with the episodes that only one of them
-    identifies and the exact McNemar p-value of the gap, and a pointer to the sampled ones
-    (``temperatures``); empty without such a file."""
+    identifies and the exact McNemar p-value of the gap, then those on a CPU pooled (``_pooled``), and a
+    pointer to the sampled ones (``temperatures``); empty without such a file."""
     notes, sampled = [], False
     for parts, p in _paired():
         if p.get("temperature") is not None:
@@ -171,6 +184,11 @@ def _paired_note() -> str:
                      f"{acc}, identified by the S5 alone {pool['only_first']}, by the feed-forward alone "
                      f"{pool['only_second']}: exact McNemar p = {_p_value(pool['mcnemar_exact_p'])} "
                      f"(`{_paired_command(parts, p)}`)")
+    cpu = [p for _, p in _paired() if p.get("temperature") is None and _device(p) == "cpu"]
+    if len(cpu) > 1:
+        n, a, b, hits, p_value = _pooled(cpu)
+        notes.append(f"; the {len(cpu)} CPU pairings pooled, {n:,} episodes: {hits[0]:.4f} vs {hits[1]:.4f}, "
+                     f"{a} against {b}: exact McNemar p = {_p_value(p_value)}")
     if sampled:
         notes.append("; both sampled, paired: see \"S5 vs feed-forward by sampling temperature\" below")
     return "".join(notes)
@@ -265,11 +283,9 @@ def targets(oracle: dict) -> list[str]:
             + (f"; sampled {_acc(s5_sampled)} vs {_acc(ff_sampled)}" if s5_sampled and ff_sampled else "")
             + _paired_note(),
             s5["accuracy"] > ff["accuracy"])
-        sampled_pairs = [p["pooled"] for _, p in _paired() if p.get("temperature") == 1.0]
+        sampled_pairs = [p for _, p in _paired() if p.get("temperature") == 1.0]
         if sampled_pairs:  # every T = 1 pairing, pooled: the policy as PPO trained it
-            n, a, b = (sum(x[k] for x in sampled_pairs) for k in ("episodes", "only_first", "only_second"))
-            hits = [sum(x["accuracy"][i] * x["episodes"] for x in sampled_pairs) / n for i in (0, 1)]
-            p_value = mcnemar_exact(a, b)
+            n, a, b, hits, p_value = _pooled(sampled_pairs)
             add("(sampled, not the judged mode) S5 beats feed-forward (N = 6): accuracy, both sampling the "
                 "policy as trained (`--temperature 1`), paired",
                 f"{hits[0]:.4f} vs {hits[1]:.4f} on the same {n:,} episodes ({len(sampled_pairs)} pairings "
