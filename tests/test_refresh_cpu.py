@@ -40,6 +40,7 @@ def tree(tmp_path, repo_script, monkeypatch):
     _write(tmp_path, r + "summary_cpu1000.json", _summary(CPU, 1000))
     _write(tmp_path, r + "summary_seed1.json", _summary(CPU, seed=1))
     _write(tmp_path, r + "summary_t2.json", _summary(CPU, sample=True, temperature=2.0, leader=3))
+
     def pairing(device, checkpoints, seeds, temperature=None, episodes=20000):
         return {"device": device, "checkpoints": checkpoints, "seeds": {s: {} for s in seeds},
                 "pooled": {"episodes": episodes}, "temperature": temperature}
