@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 
-from mjx_isli.provenance import ROOT, repeat_command
+from mjx_isli.provenance import ROOT, device_kind, paired_command, repeat_command
 
 
 def _load(path: str) -> dict:
@@ -42,10 +42,8 @@ def _load(path: str) -> dict:
 
 
 def _on_cpu(record: dict) -> bool:
-    """Whether a result was computed on a CPU; a file from before the device was recorded counts as one,
-    as in eval/results_table.py."""
-    device = record.get("device")
-    return not isinstance(device, dict) or device.get("platform") == "cpu"
+    """Whether a result was computed on a CPU (``provenance.device_kind``)."""
+    return device_kind(record) == "cpu"
 
 
 def _rel(path: str) -> str:
@@ -83,10 +81,7 @@ def script_jobs(name: str) -> list[list[str]]:
     for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "paired_*.json"))):
         p = _load(path)
         if _on_cpu(p) and checkpoint in p["checkpoints"]:
-            per_seed = p["pooled"]["episodes"] // len(p["seeds"])
-            t = p.get("temperature")  # absent or None: greedy
-            jobs.append([py, "eval/paired.py", *p["checkpoints"], str(per_seed), *p["seeds"], _rel(path),
-                         *(["--temperature", f"{t:g}"] if t is not None else [])])
+            jobs.append(shlex.split(paired_command(_rel(path), p)))
     memory = os.path.join(ROOT, "eval", "ablations", f"memory_{name}.json")
     if os.path.exists(memory) and _on_cpu(m := _load(memory)):
         jobs.append([py, "eval/memory_ablation.py", checkpoint, str(m["episodes"]), _rel(memory)])

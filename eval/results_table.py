@@ -14,7 +14,14 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.provenance import all_env_steps, parse_jsonl, repeat_command, sampling_label
+from mjx_isli.provenance import (
+    all_env_steps,
+    device_kind,
+    paired_command,
+    parse_jsonl,
+    repeat_command,
+    sampling_label,
+)
 from mjx_isli.stats import mcnemar_exact
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -63,7 +70,7 @@ def _row(s: dict, prober: str, command: str, training: str, oracle: dict) -> tup
     tti = s["time_to_identification_s"]
     median = _median(s) if "time_to_identification_median_s" in s else ""
     leader = "" if s.get("leader") is None else f" (leader {s['leader']})"
-    device = _device(s)
+    device = device_kind(s)
     return (prober + leader, s["backend"], s["n_agents"], device,
             f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]", f"{s['return_mean']:.0f}", ratio,
             f"{tti:.1f} s" if tti is not None else "", median, training, f"`{command}`")
@@ -81,10 +88,6 @@ def _load(*parts: str) -> dict | None:
         return None
     with open(path) as f:
         return json.load(f)
-
-
-def _device(s: dict) -> str:
-    return s["device"]["device_kind"] if isinstance(s.get("device"), dict) else "cpu"
 
 
 def _acc(s: dict | None) -> str:
@@ -145,13 +148,6 @@ def _paired_returns(pool: dict) -> list[str]:
     return [*(f"{r:.0f}" for r in pool["return_mean"]), f"[{lo:.0f}, {hi:.0f}]"]
 
 
-def _paired_command(parts: list[str], p: dict) -> str:
-    per_seed = p["pooled"]["episodes"] // len(p["seeds"])
-    t = p.get("temperature")  # absent or None: greedy
-    return (f"python eval/paired.py {' '.join(p['checkpoints'])} {per_seed} {' '.join(p['seeds'])} "
-            f"{'/'.join(parts)}" + (f" --temperature {t:g}" if t is not None else ""))
-
-
 def _p_value(p: float) -> str:
     return f"{p:.2f}" if p >= 0.01 else f"{p:.1e}"
 
@@ -160,9 +156,9 @@ def _pooled(pairs: list[dict]) -> tuple[int, int, int, list[float], float]:
     """Pairings of disjoint seeds on one device, pooled: episodes, those that only the first prober
     identifies, those only the second, both accuracies, and the exact McNemar p-value of the pooled split."""
     seeds = [s for p in pairs for s in p["seeds"]]
-    if len(set(seeds)) < len(seeds) or len({_device(p) for p in pairs}) > 1:
-        raise ValueError(f"pairings of seeds {seeds} on {sorted({_device(p) for p in pairs})}: pooling needs "
-                         "disjoint seeds on one device")
+    if len(set(seeds)) < len(seeds) or len({device_kind(p) for p in pairs}) > 1:
+        raise ValueError(f"pairings of seeds {seeds} on {sorted({device_kind(p) for p in pairs})}: pooling "
+                         "needs disjoint seeds on one device")
     pools = [p["pooled"] for p in pairs]
     n, a, b = (sum(x[k] for x in pools) for k in ("episodes", "only_first", "only_second"))
     hits = [sum(x["accuracy"][i] * x["episodes"] for x in pools) / n for i in (0, 1)]
@@ -180,11 +176,11 @@ def _paired_note() -> str:
             continue
         pool, seeds = p["pooled"], ", ".join(p["seeds"])
         acc = " vs ".join(f"{a:.4f}" for a in pool["accuracy"])
-        notes.append(f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {_device(p)}): "
+        notes.append(f"; paired on the same {pool['episodes']:,} episodes (seeds {seeds}, {device_kind(p)}): "
                      f"{acc}, identified by the S5 alone {pool['only_first']}, by the feed-forward alone "
                      f"{pool['only_second']}: exact McNemar p = {_p_value(pool['mcnemar_exact_p'])} "
-                     f"(`{_paired_command(parts, p)}`)")
-    cpu = [p for _, p in _paired() if p.get("temperature") is None and _device(p) == "cpu"]
+                     f"(`{paired_command('/'.join(parts), p)}`)")
+    cpu = [p for _, p in _paired() if p.get("temperature") is None and device_kind(p) == "cpu"]
     if len(cpu) > 1:
         n, a, b, hits, p_value = _pooled(cpu)
         notes.append(f"; the {len(cpu)} CPU pairings pooled, {n:,} episodes: {hits[0]:.4f} vs {hits[1]:.4f}, "
@@ -198,15 +194,15 @@ def temperatures() -> list[str]:
     """Every pairing of the S5 and feed-forward probers (``_paired``), greedy and sampled at each
     temperature (``--temperature``), one row each, ordered by temperature (greedy first)."""
     def order(pair: tuple[list[str], dict]) -> tuple:
-        return pair[1].get("temperature") or 0.0, list(pair[1]["seeds"]), _device(pair[1])
+        return pair[1].get("temperature") or 0.0, list(pair[1]["seeds"]), device_kind(pair[1])
 
     rows = []
     for parts, p in sorted(_paired(), key=order):
         pool, t = p["pooled"], p.get("temperature")
-        cells = ["greedy" if t is None else f"{t:g}", ", ".join(p["seeds"]), _device(p),
+        cells = ["greedy" if t is None else f"{t:g}", ", ".join(p["seeds"]), device_kind(p),
                  f"{pool['episodes']:,}", *(f"{a:.4f}" for a in pool["accuracy"]),
                  f"{pool['only_first']:,}", f"{pool['only_second']:,}", _p_value(pool["mcnemar_exact_p"]),
-                 *_paired_returns(pool), f"`{_paired_command(parts, p)}`"]
+                 *_paired_returns(pool), f"`{paired_command('/'.join(parts), p)}`"]
         rows.append("| " + " | ".join(cells) + " |")
     if not rows:
         return []
@@ -241,7 +237,8 @@ def targets(oracle: dict) -> list[str]:
     ff, ff_sampled = both("pointmass-n6-ff")
     sampled_note = (lambda x: f"; sampled {_acc(x)}" if x else "")
     # a sampled evaluation run apart from the GPU sweep (on a CPU): its episodes and device with it
-    sampled_apart = (lambda x: f"; sampled {_acc(x)} ({x['episodes']:,} episodes, {_device(x)})" if x else "")
+    sampled_apart = (lambda x: f"; sampled {_acc(x)} ({x['episodes']:,} episodes, {device_kind(x)})"
+                     if x else "")
     add("point mass N = 6, random leader: accuracy >= 0.97",
         f"{_acc_ci(s5)} ({s5['episodes']:,} episodes){sampled_note(s5_sampled)}" if s5 else "",
         s5["accuracy"] >= 0.97 if s5 else None)
@@ -276,7 +273,7 @@ def targets(oracle: dict) -> list[str]:
                                         for f in ("summary_cpu10000.json", "summary_cpu10000_seed1.json")
                                         for m in ("pointmass-n6", "pointmass-n6-ff"))
         add("S5 beats feed-forward (N = 6): accuracy",
-            f"{_acc(s5)} vs {_acc(ff)} ({_device(s5)} vs {_device(ff)})"
+            f"{_acc(s5)} vs {_acc(ff)} ({device_kind(s5)} vs {device_kind(ff)})"
             + (f"; the same 10,000 episodes on a CPU {_acc(s5_10k)} vs {_acc(ff_10k)}" if s5_10k and ff_10k
                else "")
             + (f"; seed 1's 10,000 {_acc(s5_s1)} vs {_acc(ff_s1)}" if s5_s1 and ff_s1 else "")
@@ -400,7 +397,7 @@ def pooling() -> list[str]:
             flat = _load("eval", "results", flat_model, "summary_random.json")
             flat_steps = all_env_steps(f"models/{flat_model}") if _model_meta(flat_model) else None
             flat_cell = f"{_acc(flat)} ({flat_steps / 1e6:.0f} M steps)" if flat_steps else _acc(flat)
-            device = _device(s)
+            device = device_kind(s)
             mode = sampling_label(s)[0]
             rows.append(f"| {model}{f' ({mode})' if mode else ''} | {meta['n_agents']} | "
                         f"{s['n_agents']} | {'' if steps is None else f'{steps / 1e6:.0f} M'} | "

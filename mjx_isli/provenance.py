@@ -2,8 +2,8 @@
 the package's sources, which identifies the code also where there is no git, as on the GPU machine's
 copy of the working tree. Recorded by ``isli bench`` (``git``) and in every checkpoint's metadata
 (``code``). Also how an evaluation's prober chose its actions (``sampling_label``) and the command that
-repeats the evaluation (``repeat_command``), for the tables and cards that quote it: a module without
-JAX, so that they import none."""
+repeats the evaluation (``repeat_command``, ``paired_command``) and where it ran (``device_kind``), for
+the tables and cards that quote it: a module without JAX, so that they import none."""
 
 from __future__ import annotations
 
@@ -202,6 +202,21 @@ def sampling_label(summary: dict[str, Any]) -> tuple[str, str]:
     if t is None or t == 1.0:
         return "sampled", " --sample"
     return f"sampled at T = {t:g}", f" --temperature {t:g}"
+
+
+def device_kind(record: dict[str, Any]) -> str:
+    """The device a result was computed on (``device.device_kind``); a file from before the device was
+    recorded was computed on a CPU."""
+    device = record.get("device")
+    return device["device_kind"] if isinstance(device, dict) else "cpu"
+
+
+def paired_command(path: str, pairing: dict[str, Any]) -> str:
+    """The eval/paired.py command that wrote ``pairing`` to ``path`` (relative to the repository root)."""
+    seeds, t = pairing["seeds"], pairing.get("temperature")  # temperature absent or None: greedy
+    per_seed = pairing["pooled"]["episodes"] // len(seeds)
+    return (f"python eval/paired.py {' '.join(pairing['checkpoints'])} {per_seed} {' '.join(seeds)} {path}"
+            + (f" --temperature {t:g}" if t is not None else ""))
 
 
 def repeat_command(model: str, summary: dict[str, Any]) -> str:
