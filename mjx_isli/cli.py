@@ -1,4 +1,4 @@
-"""Command-line entry point ``isli``: rollout, train, eval, bench, render, export.
+"""Command-line entry point ``isli``: rollout, train, eval, sweep, bench, render, export.
 
 Each subcommand registers its own parser; errors in user input (bad config values, unknown names,
 mismatched checkpoints) become one line on stderr and exit code 2.
@@ -134,9 +134,11 @@ def build_parser() -> argparse.ArgumentParser:
     from mjx_isli.evaluate import add_eval_parser
     from mjx_isli.ppo.cli import add_train_parser
     from mjx_isli.render import add_render_parser
+    from mjx_isli.sweep import add_sweep_parser
 
     add_train_parser(sub)
     add_eval_parser(sub)
+    add_sweep_parser(sub)
     add_bench_parser(sub)
     add_render_parser(sub)
     add_export_parser(sub)

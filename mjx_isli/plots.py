@@ -6,6 +6,7 @@
   the leader's next to the others' (paper Fig. 4).
 - ``belief_over_time``: the belief Q of one episode, one line per agent, the leader highlighted (Fig. 5).
 - ``accuracy_vs_n``: identification accuracy with its 95% interval against the swarm size.
+- ``sweep_accuracy``: accuracy over a domain-randomisation grid (``isli sweep``).
 """
 
 from __future__ import annotations
@@ -97,4 +98,33 @@ def accuracy_vs_n(rows: dict[str, list[tuple[int, float, float, float]]], path: 
     ax.set_ylabel("identification accuracy")
     ax.set_ylim(0, 1.02)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")  # outside: no point hidden
+    _save(fig, path)
+
+
+def sweep_accuracy(summary: dict, path: str, title: str = "") -> None:
+    """A domain-randomisation sweep (``sweep.py``'s summary): accuracy with its 95% interval against the
+    first swept parameter, one line per combination of the others; the nominal point ringed."""
+    names = list(summary["axes"])
+    first, rest = names[0], names[1:]
+    lines: dict[tuple, list[dict]] = {}
+    for row in summary["points"]:
+        lines.setdefault(tuple(row["params"][n] for n in rest), []).append(row)
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for combo, rows in lines.items():
+        x = np.array([r["params"][first] for r in rows])
+        acc = np.array([r["accuracy"] for r in rows])
+        err = np.array([[r["accuracy"] - r["accuracy_ci95"][0] for r in rows],
+                        [r["accuracy_ci95"][1] - r["accuracy"] for r in rows]])
+        label = ", ".join(f"{n}={v:g}" for n, v in zip(rest, combo, strict=True)) or None
+        ax.errorbar(x, acc, yerr=err, capsize=3, marker="o", label=label)
+        for r in rows:
+            if r["nominal"]:
+                ax.plot(r["params"][first], r["accuracy"], "o", markersize=12, fillstyle="none",
+                        color="black")
+    ax.set_xlabel(first)
+    ax.set_ylabel("identification accuracy")
+    ax.set_ylim(0, 1.02)
+    ax.set_title(title + (" (ringed: nominal)" if any(r["nominal"] for r in summary["points"]) else ""))
+    if rest:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
     _save(fig, path)

@@ -50,9 +50,16 @@ class Carry:
     key: jax.Array
 
 
-def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int) -> Carry:
+def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int, per_point: int | None = None,
+          params=None) -> Carry:
+    """``per_point``: the batch holds grid points of ``per_point`` episodes each, and slot b starts episode
+    b % per_point (the same start at every point); ``params``: per-slot physical parameters, (B, ...)."""
     k_reset, k_run = jax.random.split(key)
-    state = jax.vmap(env.reset)(jax.random.split(k_reset, n_episodes))
+    if per_point is None:
+        keys = jax.random.split(k_reset, n_episodes)
+    else:
+        keys = jax.random.split(k_reset, per_point)[jnp.arange(n_episodes) % per_point]
+    state = jax.vmap(env.reset)(keys) if params is None else jax.vmap(env.reset_with_params)(keys, params)
     n = env.n_agents
     acc = Accumulators(ret=jnp.zeros(n_episodes), dist_sum=jnp.zeros((n_episodes, n)),
                        leader_dist_sum=jnp.zeros(n_episodes),
@@ -85,7 +92,7 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
 
 
 def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bool = False):
-    """Returns ``run(key, n_episodes, progress=None) -> dict`` of per-episode numpy arrays.
+    """Returns ``run(key, n_episodes, progress=None, params=None) -> dict`` of per-episode numpy arrays.
 
     The result has ``identified`` (B,) bool, ``return`` (B,), ``return_<term>`` (B,) for each weighted
     Table I term (``belief``, ``alignment``, ``distance``, ``smoothness``; they sum to ``return``),
@@ -102,7 +109,8 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     split = NamedSharding(mesh, PartitionSpec("episodes"))
     carry_sharding = Carry(state=split, policy=split, first=split, acc=split,
                            key=NamedSharding(mesh, PartitionSpec()))
-    init = jax.jit(lambda key, b: _init(env, prober, key, b), static_argnums=1, out_shardings=carry_sharding)
+    init = jax.jit(lambda key, b, per_point, params: _init(env, prober, key, b, per_point, params),
+                   static_argnums=(1, 2), out_shardings=carry_sharding)
 
     # The carry is donated: each chunk's state buffers are reused for the next.
     @functools.partial(jax.jit, static_argnums=1, donate_argnums=0)
@@ -112,9 +120,25 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     # length // chunk full chunks, then the remainder (one more compile only if there is one)
     segments = [chunk] * (length // chunk) + ([length % chunk] if length % chunk else [])
 
-    def run(key: jax.Array, n_episodes: int, progress: Callable[[int], None] | None = None) -> dict:
+    def run(key: jax.Array, n_episodes: int, progress: Callable[[int], None] | None = None,
+            params=None) -> dict:
+        """``params``: per-episode physical parameters of G grid points, a pytree of (G, n_episodes, ...)
+        arrays (``MjxParams``). Then the batch is G x ``n_episodes`` slots, point-major, and episode i
+        starts alike at every point: the same initial positions and leader (the result's rows: point g's
+        episode i at g * n_episodes + i)."""
+        per_point = None
+        if params is not None:
+            shapes = {tuple(np.shape(x)[:2]) for x in jax.tree_util.tree_leaves(params)}
+            if len(shapes) != 1 or len(next(iter(shapes))) != 2 or next(iter(shapes))[1] != n_episodes:
+                raise ValueError(f"params: every leaf needs the leading axes (points, n_episodes="
+                                 f"{n_episodes}), got {sorted(shapes)}")
+            per_point, n_episodes = n_episodes, int(np.prod(shapes.pop()))
         padded = -(-n_episodes // mesh.size) * mesh.size
-        c = init(key, padded)
+        if params is not None:  # one row per slot, the padding repeating the last
+            rows = np.minimum(np.arange(padded), n_episodes - 1)
+            params = jax.device_put(jax.tree_util.tree_map(
+                lambda x: np.asarray(x).reshape((n_episodes,) + np.shape(x)[2:])[rows], params), split)
+        c = init(key, padded, per_point, params)
         beliefs = []
         for steps in segments:
             c, b = run_steps(c, steps)

@@ -1,0 +1,261 @@
+"""Domain-randomisation sweeps: ``isli sweep``, one prober evaluated over a grid of physical parameters.
+
+    isli sweep --checkpoint models/mjx-n6 --axis floor_friction=0.4,0.6,0.8,1.0 --axis mass=0.7,0.9,1.2
+               [--axis mass_spread=0,0.2] [--episodes 1000] [--seed 0] [--max-batch 16384] [--out DIR]
+
+The axes are the MJX backend's per-env parameters (``backends.mjx.MjxParams``):
+
+    floor_friction      the wheel-floor sliding friction coefficient
+    mass                every robot's true mass, kg (the controller keeps assuming mjx.robot_mass)
+    motor_gain          every robot's actual / commanded drive force (1: nominal motors)
+    mass_spread         s: each robot's mass drawn uniformly from mass x [1 - s, 1 + s]
+    motor_gain_spread   the same for each robot's motor gain
+
+An axis not given stays at the scenario's value (``mjx.floor_friction``, ``mjx.robot_mass``, gain 1, no
+spread); the grid is the Cartesian product of the axes, in the order given. Every point runs the same
+episodes (common random numbers): episode i has the same initial positions and leader, and the same
+per-robot draws in [-1, 1] behind the spreads, at every point, so two points differ only in physics and
+their accuracies are compared pairwise (the exact McNemar test against the nominal point, the one at
+every scenario value, where the grid holds it). A sampled prober's action noise is not shared between
+points. The point-mass backend has no physical parameter (eqs 1-2 exactly); a prober trained on it is
+swept on MJX with ``--transfer``.
+
+All points run in as few batched calls as ``--max-batch`` envs allow (``max_batch // episodes`` points a
+call, the last call padded with its last point, so one compile serves them all), each call sharded over
+every device (``rollout.make_runner``). Writes, atomically, ``sweep.json`` (per point: its parameters,
+``rollout.summarise``'s figures and the paired test) and ``sweep.npz`` (``identified`` and ``return``,
+(points, episodes)) and ``sweep.png`` (accuracy against the first axis, a line per combination of the
+others) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import os
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from mjx_isli.atomic import atomic_write, write_json
+
+# axis -> (lowest allowed value, whether the bound is included, highest allowed value or None, meaning)
+AXES = {
+    "floor_friction": (0.0, False, None, "wheel-floor sliding friction coefficient"),
+    "mass": (0.0, False, None, "every robot's true mass, kg"),
+    "motor_gain": (0.0, False, None, "every robot's actual / commanded drive force"),
+    "mass_spread": (0.0, True, 1.0, "per-robot mass drawn from mass x [1 - s, 1 + s]"),
+    "motor_gain_spread": (0.0, True, 1.0, "per-robot gain drawn from motor_gain x [1 - s, 1 + s]"),
+}
+
+
+def parse_axes(items: list[str] | None) -> dict[str, list[float]]:
+    """``--axis NAME=V1,V2,...`` strings -> {name: values}, in the order given; ValueError naming the axis
+    on an unknown name, a repeated one, an empty or non-numeric list or a value out of range."""
+    axes: dict[str, list[float]] = {}
+    for item in items or []:
+        name, sep, raw = item.partition("=")
+        if not sep:
+            raise ValueError(f"--axis expects NAME=V1,V2,..., got {item!r}")
+        if name not in AXES:
+            raise ValueError(f"--axis {name!r} is not a swept parameter; one of {sorted(AXES)}")
+        if name in axes:
+            raise ValueError(f"--axis {name} is given twice")
+        try:
+            values = [float(v) for v in raw.split(",")]
+        except ValueError:
+            raise ValueError(f"--axis {name}={raw!r}: values must be numbers, comma-separated") from None
+        low, closed, high, _ = AXES[name]
+        for v in values:
+            ok = math.isfinite(v) and (v >= low if closed else v > low) and (high is None or v < high)
+            if not ok:
+                bound = f"{'>=' if closed else '>'} {low}" + ("" if high is None else f" and < {high}")
+                raise ValueError(f"--axis {name}={v!r} is invalid: must be {bound}")
+        if len(set(values)) != len(values):
+            raise ValueError(f"--axis {name}={raw!r} repeats a value")
+        axes[name] = values
+    if not axes:
+        raise ValueError(f"give at least one --axis NAME=V1,V2,... (NAME one of {sorted(AXES)})")
+    return axes
+
+
+def grid_points(axes: dict[str, list[float]], nominal: dict[str, float]) -> list[dict[str, float]]:
+    """The Cartesian product of ``axes`` (first axis slowest), every point filled in from ``nominal``."""
+    combos = itertools.product(*axes.values())
+    return [dict(nominal, **dict(zip(axes, combo, strict=True))) for combo in combos]
+
+
+def nominal_values(cfg) -> dict[str, float]:
+    """Every axis at the scenario's value: the physics that training saw."""
+    return {"floor_friction": float(cfg.mjx.floor_friction), "mass": float(cfg.mjx.robot_mass),
+            "motor_gain": 1.0, "mass_spread": 0.0, "motor_gain_spread": 0.0}
+
+
+def episode_draws(seed: int, episodes: int, n_robots: int) -> np.ndarray:
+    """(2, episodes, n_robots) uniform draws in [-1, 1]: per episode and robot, the mass's and the motor
+    gain's, shared by every grid point (the spreads scale them)."""
+    return np.random.default_rng(seed).uniform(-1.0, 1.0, (2, episodes, n_robots))
+
+
+def point_params(points: list[dict[str, float]], draws: np.ndarray):
+    """``MjxParams`` of (len(points), episodes, ...) float32 arrays for ``rollout.make_runner``'s run."""
+    from mjx_isli.backends.mjx import MjxParams
+
+    u_mass, u_gain = draws
+    episodes = u_mass.shape[0]
+
+    def col(name: str) -> np.ndarray:
+        return np.asarray([p[name] for p in points], np.float64)[:, None, None]
+
+    mass = col("mass") * (1.0 + col("mass_spread") * u_mass[None])
+    gain = col("motor_gain") * (1.0 + col("motor_gain_spread") * u_gain[None])
+    friction = np.broadcast_to(col("floor_friction")[:, :, 0], (len(points), episodes))
+    return MjxParams(floor_friction=friction.astype(np.float32), mass=mass.astype(np.float32),
+                     motor_gain=gain.astype(np.float32))
+
+
+def plan(n_points: int, episodes: int, max_batch: int) -> tuple[int, int]:
+    """(points per call, calls) for ``n_points`` points of ``episodes`` each in calls of <= ``max_batch``
+    envs; ValueError naming the flag where no call can hold one point."""
+    if episodes < 1:
+        raise ValueError(f"--episodes={episodes} is invalid: must be >= 1")
+    if max_batch < episodes:
+        raise ValueError(f"--max-batch={max_batch} is invalid: must be >= --episodes={episodes} (one point a "
+                         "call at least)")
+    per_call = min(n_points, max_batch // episodes)
+    return per_call, -(-n_points // per_call)
+
+
+def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 0, max_batch: int = 16_384,
+          chunk: int = 64, progress=None) -> tuple[dict, dict]:
+    """Evaluate ``prober`` in ``env`` (MJX) at every point of ``axes``; returns (summary, arrays), the
+    arrays (points, episodes). ``progress(steps)`` advances over every call's steps."""
+    from mjx_isli.evaluate import device_info
+    from mjx_isli.ppo.checkpoint import package_versions
+    from mjx_isli.rollout import make_runner, summarise
+    from mjx_isli.stats import mcnemar_exact
+
+    if env.backend != "mjx":
+        raise ValueError(f"--backend={env.backend!r} has no physical parameter to sweep (the point mass "
+                         "follows eqs 1-2 exactly); sweep --backend mjx (with --transfer for a point-mass "
+                         "prober)")
+    nominal = nominal_values(env.cfg)
+    points = grid_points(axes, nominal)
+    per_call, calls = plan(len(points), episodes, max_batch)
+    draws = episode_draws(seed, episodes, env.n_agents + 1)
+    runner = make_runner(env, prober, chunk=chunk)
+    key = jax.random.PRNGKey(seed)
+    results = []
+    start = time.perf_counter()
+    for c in range(calls):
+        batch = points[c * per_call:(c + 1) * per_call]
+        padded = batch + [batch[-1]] * (per_call - len(batch))  # the last call keeps the compiled shape
+        out = runner(key, episodes, progress=progress, params=point_params(padded, draws))
+        for i in range(len(batch)):
+            results.append({k: v[i * episodes:(i + 1) * episodes] for k, v in out.items()})
+    wall = time.perf_counter() - start
+    ctrl_dt = env.cfg.episode.ctrl_dt
+    home = next((i for i, p in enumerate(points) if p == nominal), None)
+    rows = []
+    for p, r in zip(points, results, strict=True):
+        row = {"params": p, "nominal": p == nominal, **summarise(r, ctrl_dt)}
+        if home is not None:
+            ok, ref = r["identified"], results[home]["identified"]
+            only_point, only_nominal = int((ok & ~ref).sum()), int((~ok & ref).sum())
+            row["paired_vs_nominal"] = {"only_point": only_point, "only_nominal": only_nominal,
+                                        "p": mcnemar_exact(only_point, only_nominal)}
+        rows.append(row)
+    summary = {"axes": axes, "nominal": nominal, "points": rows, "prober": prober.name,
+               "backend": env.backend, "n_agents": env.n_agents, "episodes_per_point": episodes, "seed": seed,
+               "leader": env.cfg.swarm.leader, "episode_length": env.cfg.episode.length,
+               "points_per_call": per_call, "calls": calls, "wall_time_s": wall, "device": device_info(),
+               "versions": package_versions()}
+    arrays = {"identified": np.stack([r["identified"] for r in results]),
+              "return": np.stack([r["return"] for r in results]),
+              "leader": np.stack([r["leader"] for r in results])}
+    return summary, arrays
+
+
+def write_sweep(out: str, summary: dict, arrays: dict) -> None:
+    """``sweep.json``, ``sweep.npz`` and ``sweep.png`` into ``out``, each atomically."""
+    from mjx_isli import plots
+
+    os.makedirs(out, exist_ok=True)
+    write_json(os.path.join(out, "sweep.json"), summary)
+    atomic_write(os.path.join(out, "sweep.npz"), lambda f: np.savez_compressed(f, **arrays), binary=True)
+    title = f"{summary['prober']}, {summary['backend']}, N={summary['n_agents']}"
+    plots.sweep_accuracy(summary, os.path.join(out, "sweep.png"), title=title)
+
+
+def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
+    from mjx_isli import distributed
+    from mjx_isli.cli import add_prober_args, add_scenario_args
+
+    p = subparsers.add_parser("sweep", help="evaluate a prober over a grid of physical parameters (MJX)")
+    add_scenario_args(p)
+    add_prober_args(p)
+    p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
+                   help=f"a swept parameter and its values, one of {', '.join(AXES)}; repeat for a grid")
+    p.add_argument("--episodes", type=int, default=1000, help="episodes per grid point")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-batch", type=int, default=16_384, help="envs per batched call (points x episodes)")
+    p.add_argument("--out", help="directory for sweep.json, sweep.npz and sweep.png")
+    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
+    p.add_argument("--no-progress", action="store_true")
+    distributed.add_distributed_args(p, "the episodes")
+    p.set_defaults(func=sweep_command)
+    return p
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+    from jax.experimental import multihost_utils
+
+    from mjx_isli import distributed
+    from mjx_isli.cli import progress_bar, scenario_from_args
+    from mjx_isli.env import make_env
+    from mjx_isli.evaluate import make_prober
+
+    axes = parse_axes(args.axis)  # before any JAX work: bad input fails at once
+    _, calls = plan(math.prod(len(v) for v in axes.values()), args.episodes, args.max_batch)
+    distributed.initialize(args)
+    lead = jax.process_index() == 0
+    if args.backend is None:
+        args.backend = "mjx"  # not the checkpoint's: only MJX has parameters to sweep
+    cfg = scenario_from_args(args)
+    env = make_env(cfg, backend=args.backend)
+    prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer, args.temperature)
+    desc = f"sweep {prober.name}: {math.prod(len(v) for v in axes.values())} points x{args.episodes}"
+    with progress_bar(calls * cfg.episode.length, desc, lead and not args.no_progress) as bar:
+        summary, arrays = sweep(env, prober, axes, args.episodes, args.seed, args.max_batch, args.chunk,
+                                progress=bar.update)
+    summary["checkpoint"] = args.checkpoint
+    summary["transfer"] = bool(args.transfer and args.checkpoint)
+    summary["sample"] = args.checkpoint is not None and not prober.greedy
+    summary["temperature"] = prober.temperature if summary["sample"] else None
+    if lead:
+        if args.out:
+            write_sweep(args.out, summary, arrays)
+        print(format_table(summary))
+        if not args.out:
+            print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
+    if jax.process_count() > 1:  # no process returns before process 0 has written
+        multihost_utils.sync_global_devices("isli sweep: results written")
+    return 0
+
+
+def format_table(summary: dict) -> str:
+    """One line per point: the swept values, accuracy [95% interval], mean return, and the paired p."""
+    names = list(summary["axes"])
+    head = "  ".join(f"{n:>17}" for n in names) + "  accuracy [95% CI]       return   p vs nominal"
+    lines = [head]
+    for row in summary["points"]:
+        lo, hi = row["accuracy_ci95"]
+        paired = row.get("paired_vs_nominal")
+        p = "nominal" if row["nominal"] else ("-" if paired is None else f"{paired['p']:.3g}")
+        values = "  ".join(f"{row['params'][n]:>17g}" for n in names)
+        lines.append(f"{values}  {row['accuracy']:.4f} [{lo:.4f}, {hi:.4f}]  {row['return_mean']:8.1f}   {p}")
+    return "\n".join(lines)

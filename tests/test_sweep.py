@@ -1,0 +1,118 @@
+"""isli sweep: the grid, the per-episode parameters, and one small MJX sweep checked against isli eval."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_isli import sweep
+from mjx_isli.baselines import make_baseline
+from mjx_isli.cli import main
+from mjx_isli.config import default_config
+from mjx_isli.env import make_env
+from mjx_isli.rollout import make_runner
+
+EPISODES = 3
+
+
+@pytest.mark.parametrize("item, field", [
+    ("mass", "--axis expects NAME=V1,V2"),
+    ("friction=0.5", "'friction' is not a swept parameter"),
+    ("mass=0.9,heavy", "--axis mass='0.9,heavy': values must be numbers"),
+    ("mass=0,0.9", "--axis mass=0.0 is invalid: must be > 0.0"),
+    ("mass_spread=1.0", "--axis mass_spread=1.0 is invalid: must be >= 0.0 and < 1.0"),
+    ("floor_friction=nan", "--axis floor_friction=nan is invalid"),
+    ("motor_gain=1,1", "--axis motor_gain='1,1' repeats a value"),
+])
+def test_a_bad_axis_is_refused_naming_it(item, field):
+    with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("(", r"\(")):
+        sweep.parse_axes([item])
+
+
+def test_no_axis_or_a_repeated_axis_is_refused():
+    with pytest.raises(ValueError, match="at least one --axis"):
+        sweep.parse_axes([])
+    with pytest.raises(ValueError, match="--axis mass is given twice"):
+        sweep.parse_axes(["mass=0.8", "mass=1.0"])
+
+
+def test_the_grid_is_the_product_of_the_axes_first_axis_slowest_the_rest_nominal():
+    nominal = sweep.nominal_values(default_config(n_agents=3))
+    axes = sweep.parse_axes(["mass=0.7,1.1", "floor_friction=0.3,0.5,0.8"])
+    points = sweep.grid_points(axes, nominal)
+    assert [(p["mass"], p["floor_friction"]) for p in points] == [
+        (0.7, 0.3), (0.7, 0.5), (0.7, 0.8), (1.1, 0.3), (1.1, 0.5), (1.1, 0.8)]
+    assert all(p["motor_gain"] == 1.0 and p["mass_spread"] == 0.0 for p in points)
+
+
+def test_the_plan_fits_whole_points_in_a_call_and_refuses_a_call_too_small():
+    assert sweep.plan(5, 100, 250) == (2, 3)
+    assert sweep.plan(2, 100, 10_000) == (2, 1)
+    with pytest.raises(ValueError, match="--max-batch=50 is invalid"):
+        sweep.plan(2, 100, 50)
+    with pytest.raises(ValueError, match="--episodes=0 is invalid"):
+        sweep.plan(2, 0, 50)
+
+
+def test_spreads_draw_the_same_per_robot_factors_at_every_point():
+    nominal = sweep.nominal_values(default_config(n_agents=3))
+    points = sweep.grid_points(sweep.parse_axes(["mass=0.8,1.0", "mass_spread=0,0.2"]), nominal)
+    params = sweep.point_params(points, sweep.episode_draws(0, 5, 4))
+    assert params.mass.shape == (4, 5, 4) and params.floor_friction.shape == (4, 5)
+    np.testing.assert_allclose(params.mass[0], 0.8)  # no spread: every robot at the point's mass
+    np.testing.assert_allclose(params.mass[1] / 0.8, params.mass[3] / 1.0, rtol=1e-6)  # the same draws
+    factor = params.mass[1] / 0.8
+    assert np.all(np.abs(factor - 1.0) <= 0.2 + 1e-6) and np.std(factor) > 0.01
+    np.testing.assert_allclose(params.motor_gain, 1.0)
+    np.testing.assert_allclose(params.floor_friction, nominal["floor_friction"])
+
+
+@pytest.fixture(scope="module")
+def small_sweep():
+    """Oracle, MJX, N = 3, 16-step episodes; friction 0.02 (traction 0.2 m/s^2, below the controller's
+    0.5) and 0.4 in the first call, the nominal 0.8 alone in the second, padded, one."""
+    cfg = default_config(n_agents=3, **{"episode.length": 16})
+    env = make_env(cfg, backend="mjx")
+    prober = make_baseline("oracle", cfg)
+    axes = sweep.parse_axes(["floor_friction=0.02,0.4,0.8"])
+    summary, arrays = sweep.sweep(env, prober, axes, EPISODES, seed=3, max_batch=2 * EPISODES, chunk=16)
+    plain = make_runner(env, prober, chunk=16)(jax.random.PRNGKey(3), EPISODES)  # isli eval's rollout
+    return summary, arrays, plain
+
+
+def test_the_nominal_point_is_isli_eval_episode_by_episode(small_sweep):
+    summary, arrays, plain = small_sweep
+    assert summary["calls"] == 2 and summary["points_per_call"] == 2
+    assert [p["nominal"] for p in summary["points"]] == [False, False, True]
+    np.testing.assert_array_equal(arrays["identified"][2], plain["identified"])
+    np.testing.assert_allclose(arrays["return"][2], plain["return"], rtol=1e-6)
+    np.testing.assert_array_equal(arrays["leader"], np.broadcast_to(plain["leader"], (3, EPISODES)))
+
+
+def test_low_friction_changes_the_episodes(small_sweep):
+    summary, arrays, _ = small_sweep
+    assert not np.allclose(arrays["return"][0], arrays["return"][2], rtol=1e-3)
+    low, home = summary["points"][0], summary["points"][2]
+    assert low["final_distance_mean"] != pytest.approx(home["final_distance_mean"], rel=1e-3)
+    assert home["paired_vs_nominal"] == {"only_point": 0, "only_nominal": 0, "p": 1.0}
+
+
+def test_the_results_are_written_and_tabled(small_sweep, tmp_path):
+    summary, arrays, _ = small_sweep
+    sweep.write_sweep(str(tmp_path), summary, arrays)
+    back = json.loads((tmp_path / "sweep.json").read_text())
+    assert back["axes"] == {"floor_friction": [0.02, 0.4, 0.8]} and len(back["points"]) == 3
+    assert (tmp_path / "sweep.png").read_bytes().startswith(b"\x89PNG")
+    with np.load(tmp_path / "sweep.npz") as f:
+        assert f["identified"].shape == (3, EPISODES)
+    table = sweep.format_table(summary).splitlines()
+    assert len(table) == 4 and table[3].endswith("nominal")
+
+
+def test_the_cli_refuses_the_point_mass_backend_and_a_bad_axis(capsys):
+    assert main(["sweep", "--policy", "oracle", "--backend", "pointmass", "--axis", "mass=1.0",
+                 "--no-progress"]) == 2
+    assert "--backend='pointmass' has no physical parameter" in capsys.readouterr().err
+    assert main(["sweep", "--policy", "oracle", "--axis", "mass=-1", "--no-progress"]) == 2
+    assert "--axis mass=-1.0 is invalid" in capsys.readouterr().err
