@@ -21,6 +21,7 @@ from mjx_isli.provenance import (
     parse_jsonl,
     repeat_command,
     sampling_label,
+    sweep_command,
 )
 from mjx_isli.stats import mcnemar_exact
 
@@ -443,6 +444,40 @@ def memory() -> list[str]:
             "locked on one follower |", "|" + " --- |" * 7, *rows, ""]
 
 
+def sweeps() -> list[str]:
+    """The domain-randomisation sweeps (``isli sweep``, eval/results/<model>/sweep_*/sweep.json): one table
+    per sweep, a row per grid point, with its figure and command."""
+    out = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
+        with open(path) as f:
+            s = json.load(f)
+        folder = os.path.relpath(os.path.dirname(path), os.path.join(ROOT, "eval"))
+        names = list(s["axes"])
+        mode = sampling_label(s)[0] or "greedy"
+        out += [f"### {s['prober']} on {s['backend']}, N = {s['n_agents']}, {mode}, "
+                f"{s['episodes_per_point']:,} episodes a point ({device_kind(s)})", "",
+                f"`{sweep_command(s)}` ([figure]({folder}/sweep.png), {folder}/sweep.json)", "",
+                "| " + " | ".join(names) + " | accuracy [95% CI] | return | time to identification | "
+                "only here / only at nominal | p |", "|" + " --- |" * (len(names) + 5)]
+        for row in s["points"]:
+            paired = row.get("paired_vs_nominal")
+            split, p = ("nominal", "") if row["nominal"] else ("-", "-") if paired is None else (
+                f"{paired['only_point']:,} / {paired['only_nominal']:,}", _p_value(paired["p"]))
+            tti = row["time_to_identification_s"]
+            cells = [f"{row['params'][n]:g}" for n in names] + [
+                _acc_ci(row), f"{row['return_mean']:.0f}", "-" if tti is None else f"{tti:.1f} s", split, p]
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    if not out:
+        return []
+    return ["## Domain-randomisation sweeps (MJX robots)", "",
+            "`isli sweep`: one prober at every point of a grid of the robots' physical parameters, each "
+            "point on the same episodes (the same starts and leaders, and the same per-robot draws behind a "
+            "spread); the controller keeps assuming the nominal mass. Only here / only at nominal: the "
+            "episodes identified at this point and not at the nominal one, and the reverse; p: the exact "
+            "McNemar test on them.", "", *out]
+
+
 def main() -> None:
     oracle = _oracle_returns()
     rows = []
@@ -479,7 +514,8 @@ def main() -> None:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
-    lines += ["", *targets(oracle), *temperatures(), *return_terms(), *misses(), *memory(), *pooling()]
+    lines += ["", *targets(oracle), *temperatures(), *return_terms(), *misses(), *memory(), *pooling(),
+              *sweeps()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print(f"wrote eval/RESULTS.md: {len(rows)} rows in the main table, {len(lines)} lines")
 

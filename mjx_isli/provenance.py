@@ -228,3 +228,18 @@ def repeat_command(model: str, summary: dict[str, Any]) -> str:
             f"--episodes {s['episodes']} --seed {s['seed']}"
             + ("" if s.get("leader") is None else f" --leader {s['leader']}")
             + (" --transfer" if s.get("transfer") else "") + sampling_label(s)[1])
+
+
+def sweep_command(summary: dict[str, Any]) -> str:
+    """The ``isli sweep`` command that wrote ``summary`` (``sweep.json``), every setting spelled out (a
+    file from before ``max_batch`` was recorded ran at the default; greedy results do not depend on it)."""
+    s = summary
+    source = f"--checkpoint {s['checkpoint']}" if s.get("checkpoint") else f"--policy {s['prober']}"
+    axes = " ".join(f"--axis {name}={','.join(f'{v:g}' for v in values)}"
+                    for name, values in s["axes"].items())
+    return (f"isli sweep {source} --backend {s['backend']} --n {s['n_agents']} {axes} "
+            f"--episodes {s['episodes_per_point']} --seed {s['seed']}"
+            + ("" if s.get("max_batch") is None else f" --max-batch {s['max_batch']}")
+            + ("" if s.get("leader") is None else f" --leader {s['leader']}")
+            + "".join(f" --set {item}" for item in s.get("overrides") or [])
+            + (" --transfer" if s.get("transfer") else "") + sampling_label(s)[1])

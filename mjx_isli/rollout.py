@@ -134,10 +134,11 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
                                  f"{n_episodes}), got {sorted(shapes)}")
             per_point, n_episodes = n_episodes, int(np.prod(shapes.pop()))
         padded = -(-n_episodes // mesh.size) * mesh.size
-        if params is not None:  # one row per slot, the padding repeating the last
+        if params is not None:  # one row per slot, the padding repeating the last; host arrays, as the
+            # key: the same on every process, init's out_shardings split them
             rows = np.minimum(np.arange(padded), n_episodes - 1)
-            params = jax.device_put(jax.tree_util.tree_map(
-                lambda x: np.asarray(x).reshape((n_episodes,) + np.shape(x)[2:])[rows], params), split)
+            params = jax.tree_util.tree_map(
+                lambda x: np.asarray(x).reshape((n_episodes,) + np.shape(x)[2:])[rows], params)
         c = init(key, padded, per_point, params)
         beliefs = []
         for steps in segments:

@@ -172,7 +172,8 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
     summary = {"axes": axes, "nominal": nominal, "points": rows, "prober": prober.name,
                "backend": env.backend, "n_agents": env.n_agents, "episodes_per_point": episodes, "seed": seed,
                "leader": env.cfg.swarm.leader, "episode_length": env.cfg.episode.length,
-               "points_per_call": per_call, "calls": calls, "wall_time_s": wall, "device": device_info(),
+               "max_batch": max_batch, "points_per_call": per_call, "calls": calls, "wall_time_s": wall,
+               "device": device_info(),
                "versions": package_versions()}
     arrays = {"identified": np.stack([r["identified"] for r in results]),
               "return": np.stack([r["return"] for r in results]),
@@ -233,6 +234,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         summary, arrays = sweep(env, prober, axes, args.episodes, args.seed, args.max_batch, args.chunk,
                                 progress=bar.update)
     summary["checkpoint"] = args.checkpoint
+    summary["overrides"] = list(args.set or [])
     summary["transfer"] = bool(args.transfer and args.checkpoint)
     summary["sample"] = args.checkpoint is not None and not prober.greedy
     summary["temperature"] = prober.temperature if summary["sample"] else None

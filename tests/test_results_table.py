@@ -1,4 +1,6 @@
-"""eval/results_table.py: pooling paired evaluations of the S5 and feed-forward probers."""
+"""eval/results_table.py: pooling paired evaluations of the S5 and feed-forward probers; the sweep tables."""
+
+import json
 
 import pytest
 
@@ -28,3 +30,33 @@ def test_overlapping_seeds_or_two_devices_are_refused(repo_script, second):
     table = repo_script("eval/results_table.py")
     with pytest.raises(ValueError, match="disjoint seeds on one device"):
         table._pooled([_pairing("01", 100, [1.0, 1.0], 0, 0), second])
+
+
+def _point(friction, accuracy, nominal, paired=None):
+    row = {"params": {"floor_friction": friction}, "nominal": nominal, "accuracy": accuracy,
+           "accuracy_ci95": [max(0.0, accuracy - 0.01), min(1.0, accuracy + 0.01)], "return_mean": 100.0,
+           "time_to_identification_s": None if accuracy == 0 else 9.5}
+    if paired is not None:
+        row["paired_vs_nominal"] = paired
+    return row
+
+
+def test_a_sweep_is_tabled_a_row_per_point_with_its_command(repo_script, tmp_path, monkeypatch):
+    table = repo_script("eval/results_table.py")
+    folder = tmp_path / "eval" / "results" / "mjx-n6" / "sweep_friction"
+    folder.mkdir(parents=True)
+    summary = {"axes": {"floor_friction": [0.3, 0.8]}, "prober": "mjx-n6", "backend": "mjx", "n_agents": 6,
+               "episodes_per_point": 200, "seed": 0, "max_batch": 16384, "checkpoint": "models/mjx-n6",
+               "device": {"platform": "cpu", "device_kind": "cpu"},
+               "points": [_point(0.3, 0.0, False, {"only_point": 0, "only_nominal": 190, "p": 1e-50}),
+                          _point(0.8, 0.95, True, {"only_point": 0, "only_nominal": 0, "p": 1.0})]}
+    (folder / "sweep.json").write_text(json.dumps(summary))
+    monkeypatch.setattr(table, "ROOT", str(tmp_path))
+    lines = table.sweeps()
+    assert lines[0] == "## Domain-randomisation sweeps (MJX robots)"
+    assert ("`isli sweep --checkpoint models/mjx-n6 --backend mjx --n 6 --axis floor_friction=0.3,0.8 "
+            "--episodes 200 --seed 0 --max-batch 16384` ([figure](results/mjx-n6/sweep_friction/sweep.png)"
+            in "\n".join(lines))
+    rows = [line for line in lines if line.startswith("| 0.")]
+    assert rows == ["| 0.3 | 0.0000 [0.0000, 0.0100] | 100 | - | 0 / 190 | 1.0e-50 |",
+                    "| 0.8 | 0.9500 [0.9400, 0.9600] | 100 | 9.5 s | nominal |  |"]

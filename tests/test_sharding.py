@@ -18,7 +18,8 @@ N_EPISODES = 10  # not a multiple of DEVICES: the eval runner pads and drops the
 
 def workload() -> dict[str, np.ndarray]:
     """Two PPO updates (point mass, N=6, smoke preset, 12-step episodes so that envs reset inside a
-    rollout) and evaluations with a baseline and a fresh S5 prober; their results as numpy arrays."""
+    rollout), evaluations with a baseline and a fresh S5 prober, and a small MJX sweep; their results as
+    numpy arrays."""
     import jax
 
     from mjx_isli.baselines import make_baseline
@@ -63,6 +64,13 @@ def workload() -> dict[str, np.ndarray]:
         result = make_runner(eval_env, prober, chunk=chunks[name])(jax.random.PRNGKey(3), N_EPISODES)
         for k, v in result.items():
             out[f"eval_{name}_{k}"] = v
+
+    from mjx_isli import sweep  # per-episode physical parameters: 3 points x 3 episodes, padded to 12
+    mjx_env = make_env(default_config(3, **{"episode.length": 8}), backend="mjx")
+    axes = sweep.parse_axes(["floor_friction=0.02,0.4,0.8", "mass_spread=0.3"])
+    summary, arrays = sweep.sweep(mjx_env, make_baseline("oracle", mjx_env.cfg), axes, 3, seed=4, chunk=8)
+    out.update({f"sweep_{k}": v for k, v in arrays.items()})
+    out["sweep_final_distance"] = np.asarray([p["final_distance_mean"] for p in summary["points"]])
     return out
 
 
@@ -120,6 +128,15 @@ def test_eval_on_four_devices_equals_one(results, prober):
             np.testing.assert_array_equal(four[k], one[k], err_msg=k)
         else:
             np.testing.assert_allclose(four[k], one[k], rtol=1e-6, atol=1e-6, err_msg=k)
+
+
+def test_a_sweep_on_four_devices_equals_one(results):
+    one, four = results
+    assert one["sweep_identified"].shape == (3, 3)
+    np.testing.assert_array_equal(four["sweep_identified"], one["sweep_identified"])
+    np.testing.assert_array_equal(four["sweep_leader"], one["sweep_leader"])
+    np.testing.assert_allclose(four["sweep_return"], one["sweep_return"], rtol=1e-5)
+    np.testing.assert_allclose(four["sweep_final_distance"], one["sweep_final_distance"], rtol=1e-5)
 
 
 if __name__ == "__main__":
