@@ -170,3 +170,11 @@ def test_a_summary_names_how_its_prober_chose_its_actions():
     assert mode({"sample": True}) == ("sampled", " --sample")  # written before temperature was recorded
     assert mode({"sample": True, "temperature": 1.0}) == ("sampled", " --sample")
     assert mode({"sample": True, "temperature": 2.0}) == ("sampled at T = 2", " --temperature 2")
+
+
+def test_an_evaluation_sampled_at_a_temperature_reads_so(repo_script):
+    model_card = repo_script("eval/model_card.py")
+    root = provenance.ROOT
+    text = model_card.card(str(root / "models" / "mjx-n6"), "one NVIDIA H100", "isli train ...",
+                           [str(root / "eval" / "results" / "mjx-n6" / "summary_sampled_T2_cpu1000.json")])
+    assert "(actions sampled at T = 2)" in text and "T = 2 actions" not in text
