@@ -30,9 +30,10 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def add_scenario_args(p: argparse.ArgumentParser) -> None:
+def add_scenario_args(p: argparse.ArgumentParser,
+                      backend_default: str = "the checkpoint's, else pointmass") -> None:
     p.add_argument("--backend", default=None,
-                   help="physics backend: pointmass | mjx (default: the checkpoint's, else pointmass)")
+                   help=f"physics backend: pointmass | mjx (default: {backend_default})")
     p.add_argument("--n", type=int, default=None,
                    help="swarm size N, leader included (default: the checkpoint's, else 6)")
     p.add_argument("--leader", type=int, default=None, help="fix the leader's index (default: random)")

@@ -197,7 +197,7 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     from mjx_isli.cli import add_prober_args, add_scenario_args
 
     p = subparsers.add_parser("sweep", help="evaluate a prober over a grid of physical parameters (MJX)")
-    add_scenario_args(p)
+    add_scenario_args(p, backend_default="mjx, the backend with parameters to sweep")
     add_prober_args(p)
     p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
                    help=f"a swept parameter and its values, one of {', '.join(AXES)}; repeat for a grid")
