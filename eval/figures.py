@@ -5,7 +5,8 @@
 Inputs: the model cards' training logs (models/*/metrics.jsonl, with those of the earlier versions of a
 model fine-tuned in place, from git: provenance.training_stages), the oracle's return
 (eval/baselines/pointmass_oracle_n6.json), the per-episode arrays of the leader-3 evaluation
-(eval/results/<model>/episodes_leader3.npz), and every eval/results/*/summary_*.json for accuracy vs N.
+(eval/results/<model>/episodes_leader3.npz), and every eval/results/*/summary_*.json for accuracy vs N;
+each sweep's figure from its sweep.json (eval/results/<model>/sweep_*/).
 The belief-over-time figure reruns one episode of the shipped N = 6 prober on the CPU.
 """
 
@@ -89,13 +90,26 @@ def accuracy_vs_n() -> None:
     plots.accuracy_vs_n(rows, os.path.join(OUT, "accuracy_vs_n.png"))
 
 
+def sweeps() -> list[str]:
+    """Each committed sweep's figure (eval/results/<model>/sweep_*/sweep.png) from its sweep.json."""
+    from mjx_isli.sweep import title
+
+    written = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
+        with open(path) as f:
+            summary = json.load(f)
+        written.append(os.path.join(os.path.dirname(path), "sweep.png"))
+        plots.sweep_accuracy(summary, written[-1], title=title(summary))
+    return written
+
+
 def main() -> None:
     os.makedirs(OUT, exist_ok=True)
     training_curves()
     distance_histogram()
     belief_over_time()
     accuracy_vs_n()
-    print("\n".join(sorted(glob.glob(os.path.join(OUT, "*.png")))))
+    print("\n".join(sorted(glob.glob(os.path.join(OUT, "*.png"))) + sweeps()))
 
 
 if __name__ == "__main__":

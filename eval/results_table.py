@@ -24,6 +24,7 @@ from mjx_isli.provenance import (
     sweep_command,
 )
 from mjx_isli.stats import mcnemar_exact
+from mjx_isli.sweep import title as sweep_title
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_ROW = ("S5 + PPO, the paper (Bachoumas and Artemiadis 2025)", "point mass", 6, "RTX A5500", "0.957",
@@ -453,9 +454,7 @@ def sweeps() -> list[str]:
             s = json.load(f)
         folder = os.path.relpath(os.path.dirname(path), os.path.join(ROOT, "eval"))
         names = list(s["axes"])
-        mode = sampling_label(s)[0] or "greedy"
-        out += [f"### {s['prober']} on {s['backend']}, N = {s['n_agents']}, {mode}, "
-                f"{s['episodes_per_point']:,} episodes a point ({device_kind(s)})", "",
+        out += [f"### {sweep_title(s)}, {s['episodes_per_point']:,} episodes a point ({device_kind(s)})", "",
                 f"`{sweep_command(s)}` ([figure]({folder}/sweep.png), {folder}/sweep.json)", "",
                 "| " + " | ".join(names) + " | accuracy [95% CI] | return | time to identification | "
                 "only here / only at nominal | p |", "|" + " --- |" * (len(names) + 5)]

@@ -123,7 +123,8 @@ def sweep_accuracy(summary: dict, path: str, title: str = "") -> None:
                         color="black")
     ax.set_xlabel(first)
     ax.set_ylabel("identification accuracy")
-    ax.set_ylim(0, 1.02)
+    low = min(r["accuracy_ci95"][0] for r in summary["points"])
+    ax.set_ylim(max(0.0, np.floor(low * 10) / 10 - 0.1), 1.02)  # zoomed to the intervals, in tenths
     ax.set_title(title + (" (ringed: nominal)" if any(r["nominal"] for r in summary["points"]) else ""))
     if rest:
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")

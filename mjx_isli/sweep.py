@@ -38,7 +38,6 @@ import os
 import time
 from typing import Any
 
-import jax
 import numpy as np
 
 from mjx_isli.atomic import atomic_write, write_json
@@ -134,6 +133,8 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
           chunk: int = 64, progress=None) -> tuple[dict, dict]:
     """Evaluate ``prober`` in ``env`` (MJX) at every point of ``axes``; returns (summary, arrays), the
     arrays (points, episodes). ``progress(steps)`` advances over every call's steps."""
+    import jax
+
     from mjx_isli.evaluate import device_info
     from mjx_isli.ppo.checkpoint import package_versions
     from mjx_isli.rollout import make_runner, summarise
@@ -188,8 +189,18 @@ def write_sweep(out: str, summary: dict, arrays: dict) -> None:
     os.makedirs(out, exist_ok=True)
     write_json(os.path.join(out, "sweep.json"), summary)
     atomic_write(os.path.join(out, "sweep.npz"), lambda f: np.savez_compressed(f, **arrays), binary=True)
-    title = f"{summary['prober']}, {summary['backend']}, N={summary['n_agents']}"
-    plots.sweep_accuracy(summary, os.path.join(out, "sweep.png"), title=title)
+    plots.sweep_accuracy(summary, os.path.join(out, "sweep.png"), title=title(summary))
+
+
+def title(summary: dict) -> str:
+    """What was swept: the prober (its checkpoint's folder name), the backend, N and how it acted."""
+    from mjx_isli.provenance import sampling_label
+
+    checkpoint = summary.get("checkpoint")
+    name = os.path.basename(checkpoint.rstrip("/")) if checkpoint else summary["prober"]
+    transfer = " (trained on point masses)" if summary.get("transfer") else ""
+    return (f"{name}{transfer}, {summary['backend']}, N = {summary['n_agents']}, "
+            f"{sampling_label(summary)[0] or 'greedy'}")
 
 
 def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -213,6 +224,7 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def sweep_command(args: argparse.Namespace) -> int:
+    import jax
     from jax.experimental import multihost_utils
 
     from mjx_isli import distributed

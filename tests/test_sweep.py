@@ -122,6 +122,13 @@ def test_the_recorded_command_repeats_the_sweep(small_sweep):
     assert args.set == ["episode.length=16"] and args.leader is None and not args.sample
 
 
+def test_a_sweep_is_titled_by_its_checkpoint_and_how_it_acted():
+    base = {"prober": "ppo-s5-72", "backend": "mjx", "n_agents": 6}
+    transferred = dict(base, checkpoint="models/pointmass-n6/", transfer=True, sample=True, temperature=2.0)
+    assert sweep.title(transferred) == "pointmass-n6 (trained on point masses), mjx, N = 6, sampled at T = 2"
+    assert sweep.title(dict(base, prober="oracle", checkpoint=None)) == "oracle, mjx, N = 6, greedy"
+
+
 def test_the_cli_refuses_the_point_mass_backend_and_a_bad_axis(capsys):
     assert main(["sweep", "--policy", "oracle", "--backend", "pointmass", "--axis", "mass=1.0",
                  "--no-progress"]) == 2
