@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import glob
+import itertools
 import json
 import os
 
@@ -445,11 +446,59 @@ def memory() -> list[str]:
             "locked on one follower |", "|" + " --- |" * 7, *rows, ""]
 
 
+def _sweep_files() -> list[str]:
+    return sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json")))
+
+
+def _sweep_arrays(path: str):
+    """(identified, leader), (points, episodes) each, from the sweep.npz beside ``path``'s sweep.json."""
+    import numpy as np
+
+    with np.load(os.path.join(os.path.dirname(path), "sweep.npz")) as f:
+        return f["identified"], f["leader"]
+
+
+def sweep_pairs() -> list[str]:
+    """Two probers swept over the same grid on the same episodes (the same axes, episodes a point, seed,
+    N, leader and device kind: the same starts, leaders and per-robot draws): per point, the episodes
+    only one of them identifies, and the exact McNemar test, from the sweeps' sweep.npz."""
+    groups: dict[str, list[tuple[dict, str]]] = {}
+    for path in _sweep_files():
+        with open(path) as f:
+            s = json.load(f)
+        key = json.dumps([s["axes"], s["episodes_per_point"], s["seed"], s["n_agents"], s["leader"],
+                          s["backend"], device_kind(s)])
+        groups.setdefault(key, []).append((s, path))
+    out = []
+    for members in groups.values():
+        for (a, path_a), (b, path_b) in itertools.combinations(members, 2):
+            (ok_a, lead_a), (ok_b, lead_b) = _sweep_arrays(path_a), _sweep_arrays(path_b)
+            if not (lead_a == lead_b).all():
+                raise ValueError(f"{path_a} and {path_b}: the same grid and seed, other leaders")
+            names = list(a["axes"])
+            out += [f"#### {sweep_title(a)} against {sweep_title(b)}", "",
+                    "| " + " | ".join(names) + " | accuracy, first | accuracy, second | only first / only "
+                    "second | p |", "|" + " --- |" * (len(names) + 4)]
+            for g, (ra, rb) in enumerate(zip(a["points"], b["points"], strict=True)):
+                only_a, only_b = int((ok_a[g] & ~ok_b[g]).sum()), int((~ok_a[g] & ok_b[g]).sum())
+                cells = [f"{ra['params'][n]:g}" for n in names] + [
+                    f"{ra['accuracy']:.4f}", f"{rb['accuracy']:.4f}", f"{only_a:,} / {only_b:,}",
+                    _p_value(mcnemar_exact(only_a, only_b))]
+                out.append("| " + " | ".join(cells) + " |")
+            out.append("")
+    if not out:
+        return []
+    return ["### Two probers on the same sweep", "",
+            "Sweeps of the same grid, episodes a point, seed and N give two probers the same episodes at "
+            "every point; per point, the episodes that only one of them identifies and the exact McNemar "
+            "test (the points share their episodes, so the tests are not independent).", "", *out]
+
+
 def sweeps() -> list[str]:
     """The domain-randomisation sweeps (``isli sweep``, eval/results/<model>/sweep_*/sweep.json): one table
     per sweep, a row per grid point, with its figure and command."""
     out = []
-    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
+    for path in _sweep_files():
         with open(path) as f:
             s = json.load(f)
         folder = os.path.relpath(os.path.dirname(path), os.path.join(ROOT, "eval"))
@@ -474,7 +523,7 @@ def sweeps() -> list[str]:
             "point on the same episodes (the same starts and leaders, and the same per-robot draws behind a "
             "spread); the controller keeps assuming the nominal mass. Only here / only at nominal: the "
             "episodes identified at this point and not at the nominal one, and the reverse; p: the exact "
-            "McNemar test on them.", "", *out]
+            "McNemar test on them.", "", *out, *sweep_pairs()]
 
 
 def main() -> None:

@@ -46,8 +46,8 @@ def test_a_sweep_is_tabled_a_row_per_point_with_its_command(repo_script, tmp_pat
     folder = tmp_path / "eval" / "results" / "mjx-n6" / "sweep_friction"
     folder.mkdir(parents=True)
     summary = {"axes": {"floor_friction": [0.3, 0.8]}, "prober": "mjx-n6", "backend": "mjx", "n_agents": 6,
-               "episodes_per_point": 200, "seed": 0, "max_batch": 16384, "checkpoint": "models/mjx-n6",
-               "device": {"platform": "cpu", "device_kind": "cpu"},
+               "episodes_per_point": 200, "seed": 0, "leader": None, "max_batch": 16384,
+               "checkpoint": "models/mjx-n6", "device": {"platform": "cpu", "device_kind": "cpu"},
                "points": [_point(0.3, 0.0, False, {"only_point": 0, "only_nominal": 190, "p": 1e-50}),
                           _point(0.8, 0.95, True, {"only_point": 0, "only_nominal": 0, "p": 1.0})]}
     (folder / "sweep.json").write_text(json.dumps(summary))
@@ -60,3 +60,25 @@ def test_a_sweep_is_tabled_a_row_per_point_with_its_command(repo_script, tmp_pat
     rows = [line for line in lines if line.startswith("| 0.")]
     assert rows == ["| 0.3 | 0.0000 [0.0000, 0.0100] | 100 | - | 0 / 190 | 1.0e-50 |",
                     "| 0.8 | 0.9500 [0.9400, 0.9600] | 100 | 9.5 s | nominal |  |"]
+
+
+def test_two_probers_on_the_same_sweep_are_paired_per_point(repo_script, tmp_path, monkeypatch):
+    import numpy as np
+
+    table = repo_script("eval/results_table.py")
+    leaders = np.array([[0, 1, 2, 3]] * 2)
+    hits = {"a": [[1, 1, 0, 1], [1, 1, 1, 1]], "b": [[1, 0, 0, 0], [1, 1, 1, 1]]}
+    for name, ok in hits.items():
+        folder = tmp_path / "eval" / "results" / name / "sweep_mass"
+        folder.mkdir(parents=True)
+        summary = {"axes": {"mass": [0.7, 0.9]}, "prober": name, "backend": "mjx", "n_agents": 6,
+                   "episodes_per_point": 4, "seed": 0, "leader": None, "checkpoint": f"models/{name}",
+                   "points": [{"params": {"mass": m}, "accuracy": float(np.mean(row))}
+                              for m, row in zip((0.7, 0.9), ok, strict=True)]}
+        (folder / "sweep.json").write_text(json.dumps(summary))
+        np.savez(folder / "sweep.npz", identified=np.array(ok, bool), leader=leaders)
+    monkeypatch.setattr(table, "ROOT", str(tmp_path))
+    lines = table.sweep_pairs()
+    assert "#### a, mjx, N = 6, greedy against b, mjx, N = 6, greedy" in lines
+    assert "| 0.7 | 0.7500 | 0.2500 | 2 / 0 | 0.50 |" in lines
+    assert "| 0.9 | 1.0000 | 1.0000 | 0 / 0 | 1.00 |" in lines
