@@ -6,19 +6,21 @@
 When a new checkpoint replaces models/NAME, eval/ingest.py files the GPU evaluations that came with it,
 but the CPU files under eval/ still describe the old parameters: the `isli eval` summaries
 (eval/results/NAME/summary_*.json), the pairings that name models/NAME (eval/results/*/paired_*.json), the
-memory ablation (eval/ablations/memory_NAME.json) and the policy-entropy files that list it
-(eval/ablations/policy_entropy_*.json). Each command here is rebuilt from the file it replaces (its
-episodes, seeds, leader, backend, temperature), so the same file comes back with the new prober's figures.
-The device is the file's: a file written on a GPU is left to eval/ingest.py. Then the model card (every
-summary filed for the model, those on a GPU first: ``summaries``), the figures and eval/RESULTS.md.
+memory ablation (eval/ablations/memory_NAME.json), the policy-entropy files that list it
+(eval/ablations/policy_entropy_*.json) and its `isli sweep` folders (eval/results/*/sweep_*/). Each
+command here is rebuilt from the file it replaces (its episodes, seeds, leader, backend, temperature,
+grid), so the same file comes back with the new prober's figures. The device is the file's: a file
+written on a GPU is left to eval/ingest.py. Then the model card (every summary filed for the model, those
+on a GPU first: ``summaries``), the figures and eval/RESULTS.md.
 
 Each `isli eval` writes into a scratch folder beside its file, whose summary.json then replaces the file
-(os.replace), and the scripts write atomically; so a refresh stopped part way leaves every file whole,
-some new, the rest old: run it again. It is long on a CPU: for the point-mass N = 6 prober, the CPU
-summaries' own wall times add to 32 minutes (21 of them for 1,000 MJX episodes), and each of its nine
-pairings runs both probers on 20,000 episodes, about 9 minutes greedy and 14 sampled on this 2-core CPU
-by those summaries' times (10,000 episodes greedy: 145 to 172 s for the S5 prober, 101 to 128 s for the
-feed-forward; sampled: 290 and 142 s), so about two and a half hours in all: run it in the background.
+(os.replace; a sweep's three files likewise, its sweep.json last), and the scripts write atomically; so a
+refresh stopped part way leaves every file whole, some new, the rest old: run it again. It is long on a
+CPU: for the point-mass N = 6 prober, the CPU summaries' own wall times add to 32 minutes (21 of them for
+1,000 MJX episodes), and each of its nine pairings runs both probers on 20,000 episodes, about 9 minutes
+greedy and 14 sampled on this 2-core CPU by those summaries' times (10,000 episodes greedy: 145 to 172 s
+for the S5 prober, 101 to 128 s for the feed-forward; sampled: 290 and 142 s), and its MJX sweep of 12
+points x 200 episodes 41 minutes, so about three hours in all: run it in the background.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import subprocess
 import sys
 import tempfile
 
-from mjx_isli.provenance import ROOT, device_kind, paired_command, repeat_command
+from mjx_isli.provenance import ROOT, device_kind, paired_command, repeat_command, sweep_command
 
 
 def _load(path: str) -> dict:
@@ -70,6 +72,17 @@ def eval_jobs(name: str) -> list[tuple[list[str], str]]:
         s = _load(path)
         if _on_cpu(s):
             jobs.append((shlex.split(repeat_command(name, s)) + ["--no-progress"], path))
+    return jobs
+
+
+def sweep_jobs(name: str) -> list[tuple[list[str], str]]:
+    """(command, the folder its files replace) for each CPU sweep of models/NAME
+    (eval/results/*/sweep_*/sweep.json, ``provenance.sweep_command``)."""
+    jobs = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
+        s = _load(path)
+        if _on_cpu(s) and (s.get("checkpoint") or "").rstrip("/") == f"models/{name}":
+            jobs.append((shlex.split(sweep_command(s)) + ["--no-progress"], os.path.dirname(path)))
     return jobs
 
 
@@ -113,8 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     if not os.path.isfile(os.path.join(ROOT, "models", args.name, "meta.json")):
         ap.error(f"name={args.name!r}: no models/{args.name}/meta.json")
     evals, scripts, reports = eval_jobs(args.name), script_jobs(args.name), report_jobs(args.name)
+    sweeps = sweep_jobs(args.name)
     if not args.run:
-        for cmd, path in evals:
+        for cmd, path in evals + sweeps:
             print(shlex.join(cmd), "  #", _rel(path))
         for cmd in scripts + reports:
             print(shlex.join(cmd))
@@ -125,6 +139,15 @@ def main(argv: list[str] | None = None) -> int:
             print("+", shlex.join(cmd), flush=True)
             _run(cmd + ["--out", scratch])
             os.replace(os.path.join(scratch, "summary.json"), path)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+    for cmd, folder in sweeps:
+        scratch = tempfile.mkdtemp(prefix=".refresh_", dir=os.path.dirname(folder))
+        try:
+            print("+", shlex.join(cmd), flush=True)
+            _run(cmd + ["--out", scratch])
+            for file in ("sweep.npz", "sweep.png", "sweep.json"):  # the table reads the json: last
+                os.replace(os.path.join(scratch, file), os.path.join(folder, file))
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
     for cmd in scripts + reports:

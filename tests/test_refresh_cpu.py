@@ -55,7 +55,23 @@ def tree(tmp_path, repo_script, monkeypatch):
                                                               "probers": {"models/m": {}, "models/ff": {}}})
     _write(tmp_path, "eval/ablations/policy_entropy_x.json", {"device": CPU, "episodes": 500,
                                                               "probers": {"models/x": {}}})
+
+    def swept(device, checkpoint):
+        return {"device": device, "checkpoint": checkpoint, "prober": "ppo", "backend": "mjx", "n_agents": 6,
+                "axes": {"mass": [0.7, 0.9]}, "episodes_per_point": 200, "seed": 0, "leader": None,
+                "max_batch": 16384, "transfer": False, "sample": False}
+
+    _write(tmp_path, r + "sweep_mass_cpu/sweep.json", swept(CPU, "models/m"))
+    _write(tmp_path, r + "sweep_mass_gpu/sweep.json", swept(GPU, "models/m"))
+    _write(tmp_path, "eval/results/x/sweep_mass/sweep.json", swept(CPU, "models/x"))
     return refresh, tmp_path
+
+
+def test_only_the_cpu_sweeps_of_the_model_are_rebuilt(tree):
+    refresh, root = tree
+    assert [(" ".join(cmd), folder) for cmd, folder in refresh.sweep_jobs("m")] == [
+        ("isli sweep --checkpoint models/m --backend mjx --n 6 --axis mass=0.7,0.9 --episodes 200 --seed 0 "
+         "--max-batch 16384 --no-progress", str(root / "eval/results/m/sweep_mass_cpu"))]
 
 
 def test_the_table_command_spells_out_every_setting():
@@ -100,13 +116,18 @@ def test_a_run_replaces_each_summary_whole(tree, monkeypatch):
         ran.append(cmd)
         if "--out" in cmd:
             out, seed = cmd[cmd.index("--out") + 1], cmd[cmd.index("--seed") + 1]
-            (root / out).joinpath("summary.json").write_text(json.dumps({"new": seed}))
+            names = ["sweep.json", "sweep.npz", "sweep.png"] if cmd[1] == "sweep" else ["summary.json"]
+            for name in names:
+                (root / out).joinpath(name).write_text(json.dumps({"new": seed}))
 
     monkeypatch.setattr(refresh, "_run", fake)
     assert refresh.main(["m", "--run"]) == 0
     assert json.loads((root / "eval/results/m/summary_seed1.json").read_text()) == {"new": "1"}
     assert json.loads((root / "eval/results/m/summary_random.json").read_text())["device"] == GPU  # kept
-    assert len(ran) == 4 + 4 + 3 and ran[-1] == ["python", "eval/results_table.py"]
+    assert len(ran) == 4 + 1 + 4 + 3 and ran[-1] == ["python", "eval/results_table.py"]
+    for name in ("sweep.json", "sweep.npz", "sweep.png"):
+        assert json.loads((root / "eval/results/m/sweep_mass_cpu" / name).read_text()) == {"new": "0"}
+    assert json.loads((root / "eval/results/m/sweep_mass_gpu/sweep.json").read_text())["device"] == GPU
     assert not [p for p in os.listdir(root / "eval/results/m") if p.startswith(".refresh_")]
 
 
