@@ -523,7 +523,9 @@ def sweeps() -> list[str]:
             "point on the same episodes (the same starts and leaders, and the same per-robot draws behind a "
             "spread); the controller keeps assuming the nominal mass. Only here / only at nominal: the "
             "episodes identified at this point and not at the nominal one, and the reverse; p: the exact "
-            "McNemar test on them.", "", *out, *sweep_pairs()]
+            "McNemar test on them. The same start under another batch shape is not the same trajectory bit "
+            "for bit (float32 rounding differs with the shape; docs/MECANUM.md), so the nominal points of "
+            "two sweeps can differ by an episode or so.", "", *out, *sweep_pairs()]
 
 
 def main() -> None:

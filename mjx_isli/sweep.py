@@ -17,8 +17,10 @@ episodes (common random numbers): episode i has the same initial positions and l
 per-robot draws in [-1, 1] behind the spreads, at every point, so two points differ only in physics and
 their accuracies are compared pairwise (the exact McNemar test against the nominal point, the one at
 every scenario value, where the grid holds it). A sampled prober's action noise is not shared between
-points. The point-mass backend has no physical parameter (eqs 1-2 exactly); a prober trained on it is
-swept on MJX with ``--transfer``.
+points, and no trajectory is shared bit for bit with a run of another batch shape: float32 rounding
+differs with the shape and the dynamics amplify it over an episode (docs/MECANUM.md). The point-mass
+backend has no physical parameter (eqs 1-2 exactly); a prober trained on it is swept on MJX with
+``--transfer``.
 
 All points run in as few batched calls as ``--max-batch`` envs allow (``max_batch // episodes`` points a
 call, the last call padded with its last point, so one compile serves them all), each call sharded over
