@@ -70,6 +70,13 @@ def test_spreads_draw_the_same_per_robot_factors_at_every_point():
     np.testing.assert_allclose(params.floor_friction, nominal["floor_friction"])
 
 
+def test_params_not_of_points_by_episodes_are_refused():
+    cfg = default_config(n_agents=3)
+    run = make_runner(make_env(cfg), make_baseline("oracle", cfg))  # refused before anything compiles
+    with pytest.raises(ValueError, match=r"params: every leaf needs the leading axes \(points, n_episodes=4"):
+        run(jax.random.PRNGKey(0), 4, params={"mass": np.ones((2, 3))})
+
+
 @pytest.fixture(scope="module")
 def small_sweep():
     """Oracle, MJX, N = 3, 16-step episodes; friction 0.02 (traction 0.2 m/s^2, below the controller's
