@@ -24,7 +24,7 @@ import numpy as np
 from mjx_isli.atomic import write_json
 from mjx_isli.evaluate import checkpoint_env, evaluate, make_prober
 from mjx_isli.rollout import make_runner
-from mjx_isli.stats import mcnemar_exact, wilson_interval
+from mjx_isli.stats import discordant, mcnemar_exact, wilson_interval
 
 
 def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray, return_a: np.ndarray | None = None,
@@ -37,7 +37,7 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray, return_a: np.ndarray | N
         raise ValueError(f"identified flags of shapes {hit_a.shape} and {hit_b.shape}: expected two equal "
                          "1-D arrays")
     n = int(hit_a.size)
-    only_a, only_b = int((hit_a & ~hit_b).sum()), int((~hit_a & hit_b).sum())
+    only_a, only_b = discordant(hit_a, hit_b)
     out = {"episodes": n, "accuracy": [float(hit_a.mean()), float(hit_b.mean())],
            "accuracy_ci95": [list(wilson_interval(int(hit_a.sum()), n)),
                              list(wilson_interval(int(hit_b.sum()), n))],

@@ -24,7 +24,7 @@ from mjx_isli.provenance import (
     sampling_label,
     sweep_command,
 )
-from mjx_isli.stats import mcnemar_exact
+from mjx_isli.stats import discordant, mcnemar_exact
 from mjx_isli.sweep import title as sweep_title
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -480,7 +480,7 @@ def sweep_pairs() -> list[str]:
                     "| " + " | ".join(names) + " | accuracy, first | accuracy, second | only first / only "
                     "second | p |", "|" + " --- |" * (len(names) + 4)]
             for g, (ra, rb) in enumerate(zip(a["points"], b["points"], strict=True)):
-                only_a, only_b = int((ok_a[g] & ~ok_b[g]).sum()), int((~ok_a[g] & ok_b[g]).sum())
+                only_a, only_b = discordant(ok_a[g], ok_b[g])
                 cells = [f"{ra['params'][n]:g}" for n in names] + [
                     f"{ra['accuracy']:.4f}", f"{rb['accuracy']:.4f}", f"{only_a:,} / {only_b:,}",
                     _p_value(mcnemar_exact(only_a, only_b))]

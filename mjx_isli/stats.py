@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion (95% for the default z)."""
@@ -28,3 +30,10 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
         return 1.0
     tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n  # integers: exact, no overflow at large n
     return min(1.0, 2.0 * tail)
+
+
+def discordant(hit_a, hit_b) -> tuple[int, int]:
+    """(trials only A gets right, trials only B does) of two boolean arrays over the same trials: the
+    counts ``mcnemar_exact`` takes."""
+    hit_a, hit_b = np.asarray(hit_a, bool), np.asarray(hit_b, bool)
+    return int((hit_a & ~hit_b).sum()), int((~hit_a & hit_b).sum())

@@ -140,7 +140,7 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
     from mjx_isli.evaluate import device_info
     from mjx_isli.ppo.checkpoint import package_versions
     from mjx_isli.rollout import make_runner, summarise
-    from mjx_isli.stats import mcnemar_exact
+    from mjx_isli.stats import discordant, mcnemar_exact
 
     if env.backend != "mjx":
         raise ValueError(f"--backend={env.backend!r} has no physical parameter to sweep (the point mass "
@@ -167,8 +167,7 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
     for p, r in zip(points, results, strict=True):
         row = {"params": p, "nominal": p == nominal, **summarise(r, ctrl_dt)}
         if home is not None:
-            ok, ref = r["identified"], results[home]["identified"]
-            only_point, only_nominal = int((ok & ~ref).sum()), int((~ok & ref).sum())
+            only_point, only_nominal = discordant(r["identified"], results[home]["identified"])
             row["paired_vs_nominal"] = {"only_point": only_point, "only_nominal": only_nominal,
                                         "p": mcnemar_exact(only_point, only_nominal)}
         rows.append(row)

@@ -1,10 +1,10 @@
-"""mjx_isli/stats.py: the Wilson interval and the exact McNemar test against values worked by hand."""
+"""mjx_isli/stats.py: the Wilson interval, the exact McNemar test and its discordant counts."""
 
 import math
 
 import pytest
 
-from mjx_isli.stats import mcnemar_exact, wilson_interval
+from mjx_isli.stats import discordant, mcnemar_exact, wilson_interval
 
 
 def test_wilson_interval_known_values():
@@ -29,3 +29,7 @@ def test_mcnemar_exact_known_values():
     assert mcnemar_exact(1500, 1500) == 1.0 and mcnemar_exact(0, 3000) == 0.0  # 2^3000 overflows a float
     with pytest.raises(ValueError, match="only_a=-1"):
         mcnemar_exact(-1, 3)
+
+
+def test_discordant_counts_the_trials_only_one_gets_right():
+    assert discordant([True, True, False, False, True], [True, False, True, False, False]) == (2, 1)
