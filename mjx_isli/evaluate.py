@@ -90,19 +90,34 @@ def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64
     return summary, result
 
 
+def add_episode_args(p: argparse.ArgumentParser, episodes: int, episodes_help: str | None,
+                     out_help: str) -> None:
+    """The flags of an evaluation over many episodes (``isli eval``, ``isli sweep``): --episodes, --seed,
+    --out, --chunk, --no-progress and the --distributed group."""
+    p.add_argument("--episodes", type=int, default=episodes, help=episodes_help)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help=out_help)
+    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
+    p.add_argument("--no-progress", action="store_true")
+    distributed.add_distributed_args(p, "the episodes")
+
+
+def prober_record(args: argparse.Namespace, prober) -> dict[str, Any]:
+    """How a summary's prober was chosen: its checkpoint, whether it ran on the other backend, whether it
+    sampled (as ``make_prober`` chose) and at which temperature."""
+    sample = args.checkpoint is not None and not prober.greedy
+    return {"checkpoint": args.checkpoint, "transfer": bool(args.transfer and args.checkpoint),
+            "sample": sample, "temperature": prober.temperature if sample else None}
+
+
 def add_eval_parser(subparsers: Any) -> argparse.ArgumentParser:
     from mjx_isli.cli import add_prober_args, add_scenario_args
 
     p = subparsers.add_parser("eval", help="evaluate a checkpoint or a baseline prober over many episodes")
     add_scenario_args(p)
     add_prober_args(p)
-    p.add_argument("--episodes", type=int, default=10_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help="directory for summary.json, episodes.npz and plots")
+    add_episode_args(p, 10_000, None, "directory for summary.json, episodes.npz and plots")
     p.add_argument("--plots", action="store_true", help="also write the evaluation figures (PNG) to --out")
-    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
-    p.add_argument("--no-progress", action="store_true")
-    distributed.add_distributed_args(p, "the episodes")
     p.set_defaults(func=eval_command)
     return p
 
@@ -120,10 +135,7 @@ def eval_command(args: argparse.Namespace) -> int:
     desc = f"eval {prober.name} x{args.episodes}"
     with progress_bar(cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
-    summary["checkpoint"] = args.checkpoint
-    summary["transfer"] = bool(args.transfer and args.checkpoint)
-    summary["sample"] = args.checkpoint is not None and not prober.greedy  # as make_prober chose
-    summary["temperature"] = prober.temperature if summary["sample"] else None
+    summary.update(prober_record(args, prober))
     one = None  # the belief figure's episode; every process runs it (a collective under jax.distributed)
     if args.plots:
         one = make_runner(env, prober, record_belief=True)(jax.random.PRNGKey(args.seed), 1)

@@ -205,21 +205,16 @@ def title(summary: dict) -> str:
 
 
 def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from mjx_isli import distributed
     from mjx_isli.cli import add_prober_args, add_scenario_args
+    from mjx_isli.evaluate import add_episode_args
 
     p = subparsers.add_parser("sweep", help="evaluate a prober over a grid of physical parameters (MJX)")
     add_scenario_args(p, backend_default="mjx, the backend with parameters to sweep")
     add_prober_args(p)
     p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
                    help=f"a swept parameter and its values, one of {', '.join(AXES)}; repeat for a grid")
-    p.add_argument("--episodes", type=int, default=1000, help="episodes per grid point")
-    p.add_argument("--seed", type=int, default=0)
+    add_episode_args(p, 1000, "episodes per grid point", "directory for sweep.json, sweep.npz and sweep.png")
     p.add_argument("--max-batch", type=int, default=16_384, help="envs per batched call (points x episodes)")
-    p.add_argument("--out", help="directory for sweep.json, sweep.npz and sweep.png")
-    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
-    p.add_argument("--no-progress", action="store_true")
-    distributed.add_distributed_args(p, "the episodes")
     p.set_defaults(func=sweep_command)
     return p
 
@@ -231,7 +226,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     from mjx_isli import distributed
     from mjx_isli.cli import progress_bar, scenario_from_args
     from mjx_isli.env import make_env
-    from mjx_isli.evaluate import make_prober
+    from mjx_isli.evaluate import make_prober, prober_record
 
     axes = parse_axes(args.axis)  # before any JAX work: bad input fails at once
     _, calls = plan(math.prod(len(v) for v in axes.values()), args.episodes, args.max_batch)
@@ -246,11 +241,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     with progress_bar(calls * cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, arrays = sweep(env, prober, axes, args.episodes, args.seed, args.max_batch, args.chunk,
                                 progress=bar.update)
-    summary["checkpoint"] = args.checkpoint
-    summary["overrides"] = list(args.set or [])
-    summary["transfer"] = bool(args.transfer and args.checkpoint)
-    summary["sample"] = args.checkpoint is not None and not prober.greedy
-    summary["temperature"] = prober.temperature if summary["sample"] else None
+    summary.update(prober_record(args, prober), overrides=list(args.set or []))
     if lead:
         if args.out:
             write_sweep(args.out, summary, arrays)
