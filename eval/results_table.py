@@ -446,8 +446,18 @@ def memory() -> list[str]:
             "locked on one follower |", "|" + " --- |" * 7, *rows, ""]
 
 
-def _sweep_files() -> list[str]:
-    return sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json")))
+def _sweeps() -> list[tuple[str, dict]]:
+    """(path, summary) of every committed sweep (eval/results/<model>/sweep_*/sweep.json), by path."""
+    out = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
+        with open(path) as f:
+            out.append((path, json.load(f)))
+    return out
+
+
+def _grid_table(names: list[str], columns: list[str]) -> list[str]:
+    """The head of a table with a row per grid point: the swept parameters, then ``columns``."""
+    return ["| " + " | ".join(names + columns) + " |", "|" + " --- |" * (len(names) + len(columns))]
 
 
 def _sweep_arrays(path: str):
@@ -458,14 +468,13 @@ def _sweep_arrays(path: str):
         return f["identified"], f["leader"]
 
 
-def sweep_pairs() -> list[str]:
+def sweep_pairs(swept: list[tuple[str, dict]]) -> list[str]:
     """Two probers swept over the same grid on the same episodes (the same axes, episodes a point, seed,
     N, leader and device kind: the same starts, leaders and per-robot draws): per point, the episodes
-    only one of them identifies, and the exact McNemar test, from the sweeps' sweep.npz."""
+    only one of them identifies, and the exact McNemar test, from the sweeps' sweep.npz (``swept``:
+    ``_sweeps()``)."""
     groups: dict[str, list[tuple[dict, str]]] = {}
-    for path in _sweep_files():
-        with open(path) as f:
-            s = json.load(f)
+    for path, s in swept:
         key = json.dumps([s["axes"], s["episodes_per_point"], s["seed"], s["n_agents"], s["leader"],
                           s["backend"], device_kind(s)])
         groups.setdefault(key, []).append((s, path))
@@ -477,8 +486,8 @@ def sweep_pairs() -> list[str]:
                 raise ValueError(f"{path_a} and {path_b}: the same grid and seed, other leaders")
             names = list(a["axes"])
             out += [f"#### {sweep_title(a)} against {sweep_title(b)}", "",
-                    "| " + " | ".join(names) + " | accuracy, first | accuracy, second | only first / only "
-                    "second | p |", "|" + " --- |" * (len(names) + 4)]
+                    *_grid_table(names, ["accuracy, first", "accuracy, second", "only first / only second",
+                                         "p"])]
             for g, (ra, rb) in enumerate(zip(a["points"], b["points"], strict=True)):
                 only_a, only_b = discordant(ok_a[g], ok_b[g])
                 cells = [f"{ra['params'][n]:g}" for n in names] + [
@@ -498,15 +507,14 @@ def sweeps() -> list[str]:
     """The domain-randomisation sweeps (``isli sweep``, eval/results/<model>/sweep_*/sweep.json): one table
     per sweep, a row per grid point, with its figure and command."""
     out = []
-    for path in _sweep_files():
-        with open(path) as f:
-            s = json.load(f)
+    swept = _sweeps()
+    for path, s in swept:
         folder = os.path.relpath(os.path.dirname(path), os.path.join(ROOT, "eval"))
         names = list(s["axes"])
         out += [f"### {sweep_title(s)}, {s['episodes_per_point']:,} episodes a point ({device_kind(s)})", "",
                 f"`{sweep_command(s)}` ([figure]({folder}/sweep.png), {folder}/sweep.json)", "",
-                "| " + " | ".join(names) + " | accuracy [95% CI] | return | time to identification | "
-                "only here / only at nominal | p |", "|" + " --- |" * (len(names) + 5)]
+                *_grid_table(names, ["accuracy [95% CI]", "return", "time to identification",
+                                     "only here / only at nominal", "p"])]
         for row in s["points"]:
             paired = row.get("paired_vs_nominal")
             split, p = ("nominal", "") if row["nominal"] else ("-", "-") if paired is None else (
@@ -525,7 +533,7 @@ def sweeps() -> list[str]:
             "episodes identified at this point and not at the nominal one, and the reverse; p: the exact "
             "McNemar test on them. The same start under another batch shape is not the same trajectory bit "
             "for bit (float32 rounding differs with the shape; docs/MECANUM.md), so the nominal points of "
-            "two sweeps can differ by an episode or so.", "", *out, *sweep_pairs()]
+            "two sweeps can differ by an episode or so.", "", *out, *sweep_pairs(swept)]
 
 
 def main() -> None:

@@ -229,7 +229,8 @@ def sweep_command(args: argparse.Namespace) -> int:
     from mjx_isli.evaluate import make_prober, prober_record
 
     axes = parse_axes(args.axis)  # before any JAX work: bad input fails at once
-    _, calls = plan(math.prod(len(v) for v in axes.values()), args.episodes, args.max_batch)
+    n_points = math.prod(len(v) for v in axes.values())
+    _, calls = plan(n_points, args.episodes, args.max_batch)
     distributed.initialize(args)
     lead = jax.process_index() == 0
     if args.backend is None:
@@ -237,7 +238,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     cfg = scenario_from_args(args)
     env = make_env(cfg, backend=args.backend)
     prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer, args.temperature)
-    desc = f"sweep {prober.name}: {math.prod(len(v) for v in axes.values())} points x{args.episodes}"
+    desc = f"sweep {prober.name}: {n_points} points x{args.episodes}"
     with progress_bar(calls * cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, arrays = sweep(env, prober, axes, args.episodes, args.seed, args.max_batch, args.chunk,
                                 progress=bar.update)
