@@ -95,9 +95,7 @@ def sweeps() -> list[str]:
     from mjx_isli.sweep import title
 
     written = []
-    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
-        with open(path) as f:
-            summary = json.load(f)
+    for path, summary in provenance.committed_sweeps(ROOT):
         written.append(os.path.join(os.path.dirname(path), "sweep.png"))
         plots.sweep_accuracy(summary, written[-1], title=title(summary))
     return written

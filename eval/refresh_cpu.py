@@ -35,7 +35,14 @@ import subprocess
 import sys
 import tempfile
 
-from mjx_isli.provenance import ROOT, device_kind, paired_command, repeat_command, sweep_command
+from mjx_isli.provenance import (
+    ROOT,
+    committed_sweeps,
+    device_kind,
+    paired_command,
+    repeat_command,
+    sweep_command,
+)
 
 
 def _load(path: str) -> dict:
@@ -79,8 +86,7 @@ def sweep_jobs(name: str) -> list[tuple[list[str], str]]:
     """(command, the folder its files replace) for each CPU sweep of models/NAME
     (eval/results/*/sweep_*/sweep.json, ``provenance.sweep_command``)."""
     jobs = []
-    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
-        s = _load(path)
+    for path, s in committed_sweeps(ROOT):
         if _on_cpu(s) and (s.get("checkpoint") or "").rstrip("/") == f"models/{name}":
             jobs.append((shlex.split(sweep_command(s)) + ["--no-progress"], os.path.dirname(path)))
     return jobs

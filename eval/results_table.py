@@ -17,6 +17,7 @@ import os
 from mjx_isli.atomic import atomic_write
 from mjx_isli.provenance import (
     all_env_steps,
+    committed_sweeps,
     device_kind,
     paired_command,
     parse_jsonl,
@@ -446,15 +447,6 @@ def memory() -> list[str]:
             "locked on one follower |", "|" + " --- |" * 7, *rows, ""]
 
 
-def _sweeps() -> list[tuple[str, dict]]:
-    """(path, summary) of every committed sweep (eval/results/<model>/sweep_*/sweep.json), by path."""
-    out = []
-    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "*", "sweep_*", "sweep.json"))):
-        with open(path) as f:
-            out.append((path, json.load(f)))
-    return out
-
-
 def _grid_table(names: list[str], columns: list[str]) -> list[str]:
     """The head of a table with a row per grid point: the swept parameters, then ``columns``."""
     return ["| " + " | ".join(names + columns) + " |", "|" + " --- |" * (len(names) + len(columns))]
@@ -472,7 +464,7 @@ def sweep_pairs(swept: list[tuple[str, dict]]) -> list[str]:
     """Two probers swept over the same grid on the same episodes (the same axes, episodes a point, seed,
     N, leader and device kind: the same starts, leaders and per-robot draws): per point, the episodes
     only one of them identifies, and the exact McNemar test, from the sweeps' sweep.npz (``swept``:
-    ``_sweeps()``)."""
+    ``provenance.committed_sweeps``)."""
     groups: dict[str, list[tuple[dict, str]]] = {}
     for path, s in swept:
         key = json.dumps([s["axes"], s["episodes_per_point"], s["seed"], s["n_agents"], s["leader"],
@@ -507,7 +499,7 @@ def sweeps() -> list[str]:
     """The domain-randomisation sweeps (``isli sweep``, eval/results/<model>/sweep_*/sweep.json): one table
     per sweep, a row per grid point, with its figure and command."""
     out = []
-    swept = _sweeps()
+    swept = committed_sweeps(ROOT)
     for path, s in swept:
         folder = os.path.relpath(os.path.dirname(path), os.path.join(ROOT, "eval"))
         names = list(s["axes"])

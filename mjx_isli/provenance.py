@@ -230,6 +230,16 @@ def repeat_command(model: str, summary: dict[str, Any]) -> str:
             + (" --transfer" if s.get("transfer") else "") + sampling_label(s)[1])
 
 
+def committed_sweeps(root: Path | str = ROOT) -> list[tuple[str, dict[str, Any]]]:
+    """(path, summary) of every ``isli sweep`` filed under ``root`` (eval/results/<model>/sweep_*/
+    sweep.json), by path: what eval/results_table.py tables, eval/figures.py draws and
+    eval/refresh_cpu.py re-runs."""
+    out = []
+    for path in sorted(Path(root).glob("eval/results/*/sweep_*/sweep.json")):
+        out.append((str(path), json.loads(path.read_text())))
+    return out
+
+
 def sweep_command(summary: dict[str, Any]) -> str:
     """The ``isli sweep`` command that wrote ``summary`` (``sweep.json``), every setting spelled out (a
     file from before ``max_batch`` was recorded ran at the default; greedy results do not depend on it)."""

@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from mjx_isli.provenance import committed_sweeps
 from mjx_isli.stats import mcnemar_exact
 
 CPU = {"platform": "cpu", "device_kind": "cpu"}
@@ -78,7 +79,7 @@ def test_two_probers_on_the_same_sweep_are_paired_per_point(repo_script, tmp_pat
         (folder / "sweep.json").write_text(json.dumps(summary))
         np.savez(folder / "sweep.npz", identified=np.array(ok, bool), leader=leaders)
     monkeypatch.setattr(table, "ROOT", str(tmp_path))
-    lines = table.sweep_pairs(table._sweeps())
+    lines = table.sweep_pairs(committed_sweeps(tmp_path))
     assert "#### a, mjx, N = 6, greedy against b, mjx, N = 6, greedy" in lines
     assert "| 0.7 | 0.7500 | 0.2500 | 2 / 0 | 0.50 |" in lines
     assert "| 0.9 | 1.0000 | 1.0000 | 0 / 0 | 1.00 |" in lines
