@@ -23,6 +23,7 @@ from mjx_isli.provenance import (
     lineage_env_steps,
     parse_jsonl,
     sampling_label,
+    set_flags,
 )
 
 
@@ -107,6 +108,12 @@ def _in_all(meta: dict, model_dir: str | None = None) -> str:
     return "" if total is None else f"; {total:,} env steps in all"
 
 
+def _randomise(ranges: dict) -> str:
+    """A scenario's domain-randomisation ranges (config.RandomiseConfig), "" where it has none."""
+    units = {"mass": " kg"}
+    return ", ".join(f"{k} [{lo:g}, {hi:g}]{units.get(k, '')}" for k, (lo, hi) in ranges.items())
+
+
 def kept_fields(model_dir: str) -> dict[str, str]:
     """The hand-given rows of the model's current MODEL_CARD.md, ``hardware`` and ``command`` (its
     reproduce row without the backquotes), so that a card regenerated with new evaluations keeps them."""
@@ -142,6 +149,9 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         f"| PPO | {ppo['num_envs']} envs x {ppo['rollout_length']} steps, "
         f"lr {ppo['lr_start']} -> {ppo['lr_end']} over {ppo['total_steps']:,} steps{_lr_extras(ppo)} |",
         f"| trained | {meta['env_steps']:,} env steps ({_updates(meta)}), seed {meta['seed']} |",
+        *([f"| domain randomisation | drawn uniformly per episode: {_randomise(ranges)} |"]
+          if (ranges := {k: v for k, v in meta["scenario"].get("randomise", {}).items() if v is not None})
+          else []),
         f"| wall time | {wall / 60:.1f} min |" if wall is not None else "| wall time | not logged |",
         f"| hardware | {hardware} |",
         *([_source_row(meta, model_dir)] if meta.get("init_from") else []),
@@ -175,12 +185,14 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
             else "- time to identification: no episode identified",
             *([f"- median time to identification, misses as never: {median:.1f} s"] if median is not None
               else []),
+            *([f"- physics drawn uniformly per episode: {_randomise(s['randomise'])}"] if s.get("randomise")
+              else []),
             f"- mean prober-leader distance over the last 50%: {s['leader_mean_distance_last_half']:.3f} m",
             f"- device: {s['device']['device_kind']}; wall time {s['wall_time_s']:.1f} s",
             f"- command: `isli eval --checkpoint {model_dir} --episodes {s['episodes']}"
             + ("" if s["leader"] is None else f" --leader {s['leader']}") + f" --seed {s['seed']}"
             + (f" --backend {s['backend']} --transfer" if s.get("transfer") else "")
-            + flag + "`",
+            + set_flags(s) + flag + "`",
             "",
         ]
     return "\n".join(lines)

@@ -148,6 +148,36 @@ class MjxConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class RandomiseConfig:
+    """Per-episode domain randomisation of the MJX robots' physics (``backends.mjx.MjxParams``).
+
+    Each field is None (the nominal value, every episode) or a range [lo, hi] drawn uniformly once per
+    episode, in ``IsliEnv.reset``, from the episode's own key (so an episode's starts and leader are those
+    of the nominal episode of the same key). The axes are those of ``isli sweep``: ``mass`` and
+    ``motor_gain`` are every robot's value, and a robot's own value is that times (1 + s u), u uniform in
+    [-1, 1] per robot and episode and s the episode's draw of ``mass_spread`` / ``motor_gain_spread``.
+    The swarm controller and the prober's force law keep assuming ``mjx.robot_mass`` (the mismatch is what
+    ``isli sweep`` measured, eval/RESULTS.md). All None (the default) draws nothing: the env is the nominal
+    one, bit for bit. Only the MJX backend has these parameters; the point-mass backend refuses a range.
+    Chosen here, after MuJoCo Playground's per-env model randomisation, but redrawn every episode rather
+    than fixed per env slot for the whole run, so that no slot trains on one physics only.
+    """
+
+    floor_friction: tuple[float, float] | None = None  # wheel-floor friction coefficient; e.g. [0.3, 1.0]
+    mass: tuple[float, float] | None = None  # kg, every robot's mass; e.g. [0.7, 1.2] (the TurboPi range
+    # assumed in MjxConfig.robot_mass)
+    motor_gain: tuple[float, float] | None = None  # actual / commanded drive force; e.g. [0.8, 1.2]
+    mass_spread: tuple[float, float] | None = None  # relative per-robot spread s of the mass, in [0, 1)
+    motor_gain_spread: tuple[float, float] | None = None  # relative per-robot spread of the motor gain
+
+    @property
+    def active(self) -> dict[str, tuple[float, float]]:
+        """The randomised fields and their ranges (empty: the nominal physics)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if getattr(self, f.name) is not None}
+
+
+@dataclasses.dataclass(frozen=True)
 class ScenarioConfig:
     arena: ArenaConfig = ArenaConfig()
     swarm: SwarmConfig = SwarmConfig()
@@ -156,6 +186,7 @@ class ScenarioConfig:
     reward: RewardConfig = RewardConfig()
     episode: EpisodeConfig = EpisodeConfig()
     mjx: MjxConfig = MjxConfig()
+    randomise: RandomiseConfig = RandomiseConfig()
 
     def __post_init__(self):
         validate(self)
@@ -251,6 +282,7 @@ def validate(cfg: ScenarioConfig) -> None:
     _check(cfg.episode.action_mode in ACTION_MODES, "episode.action_mode", f"one of {ACTION_MODES}",
            cfg.episode.action_mode)
     _validate_mjx(cfg)
+    _validate_randomise(cfg.randomise)
     half_free = min(cfg.arena.width, cfg.arena.height) / 2
     _check(cfg.arena.corner_margin < half_free, "arena.corner_margin",
            f"< half the arena's shorter side ({half_free:.3f} m)", cfg.arena.corner_margin)
@@ -281,6 +313,34 @@ def _validate_mjx(cfg: ScenarioConfig) -> None:
     _check(m.jacobian in JACOBIANS, "mjx.jacobian", f"one of {JACOBIANS}", m.jacobian)
 
 
+# The MJX robots' per-env physical parameters, the fields of RandomiseConfig and the axes of isli sweep:
+# name -> (lowest allowed value, whether the bound is included, highest allowed value or None, meaning)
+PHYSICAL_AXES = {
+    "floor_friction": (0.0, False, None, "wheel-floor sliding friction coefficient"),
+    "mass": (0.0, False, None, "every robot's true mass, kg"),
+    "motor_gain": (0.0, False, None, "every robot's actual / commanded drive force"),
+    "mass_spread": (0.0, True, 1.0, "per-robot mass drawn from mass x [1 - s, 1 + s]"),
+    "motor_gain_spread": (0.0, True, 1.0, "per-robot gain drawn from motor_gain x [1 - s, 1 + s]"),
+}
+
+
+def axis_bound(name: str) -> tuple[str, Any]:
+    """(the allowed range in words, a predicate) of physical axis ``name``'s values."""
+    low, closed, high, _ = PHYSICAL_AXES[name]
+    words = f"{'>=' if closed else '>'} {low}" + ("" if high is None else f" and < {high}")
+    return words, lambda v: _finite(v) and (v >= low if closed else v > low) and (high is None or v < high)
+
+
+def _validate_randomise(r: RandomiseConfig) -> None:
+    for name, rng in r.active.items():
+        field, shown = f"randomise.{name}", list(rng) if isinstance(rng, tuple) else rng  # as --set gives it
+        _check(isinstance(rng, tuple) and len(rng) == 2 and all(_finite(v) for v in rng), field,
+               "None or a range [lo, hi] of two finite numbers", shown)
+        _check(rng[0] <= rng[1], field, "a range [lo, hi] with lo <= hi", shown)
+        words, ok = axis_bound(name)
+        _check(ok(rng[0]) and ok(rng[1]), field, f"a range of values {words}", shown)
+
+
 def _build(cls: type, values: Mapping[str, Any], base: Any, path: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
@@ -301,6 +361,8 @@ def _build(cls: type, values: Mapping[str, Any], base: Any, path: str) -> Any:
         else:
             if isinstance(current, float) and isinstance(v, int) and not isinstance(v, bool):
                 v = float(v)
+            if isinstance(v, list):  # JSON (checkpoint metadata, --set) has lists; the config keeps tuples
+                v = tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
             kwargs[name] = v
     if cls is ScenarioConfig:
         return cls(**kwargs)

@@ -39,6 +39,8 @@ def _mjx(cfg: ScenarioConfig) -> Backend:
     return MjxBackend(cfg)
 
 
+RANDOMISE_SALT = 0xD0AA  # folded into an episode's key for its domain-randomisation draw (any constant)
+
 BACKENDS: dict[str, Callable[[ScenarioConfig], Backend]] = {"pointmass": _pointmass, "mjx": _mjx}
 
 
@@ -69,6 +71,7 @@ class IsliEnv(Env):
         self.physics = make_backend(backend, self.cfg)
         self.generator = Generator(self.cfg)
         self.n_agents = self.cfg.swarm.n_agents
+        self.randomised = bool(self.cfg.randomise.active)  # each reset draws its episode's physics
         self.action_mode = self.cfg.episode.action_mode
         self.action_bins = self.cfg.prober.action_bins
         self.obs_low, self.obs_high = observations.observation_bounds(self.cfg)
@@ -90,7 +93,13 @@ class IsliEnv(Env):
         return self._backend_name
 
     def reset(self, rng: jax.Array) -> State:
-        return self.reset_with_params(rng, self.physics.default_params())
+        """A new episode from ``rng``: the nominal physics, or under ``cfg.randomise`` physics drawn from a
+        key folded out of ``rng``, so the episode's starts and leader are those of the nominal one."""
+        if self.randomised:
+            params = self.physics.draw_params(jax.random.fold_in(rng, RANDOMISE_SALT))
+        else:
+            params = self.physics.default_params()
+        return self.reset_with_params(rng, params)
 
     def reset_with_params(self, rng: jax.Array, params) -> State:
         """Reset with given per-env physical parameters (domain randomisation keeps them per slot)."""

@@ -85,7 +85,8 @@ def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64
     summary = summarise(result, env.cfg.episode.ctrl_dt)
     summary["agent_mean_distance_last_half"] = np.mean(result["agent_mean_distance"], axis=0).tolist()
     summary.update(prober=prober.name, backend=env.backend, n_agents=env.n_agents, seed=seed,
-                   leader=env.cfg.swarm.leader, episode_length=env.cfg.episode.length, wall_time_s=wall,
+                   leader=env.cfg.swarm.leader, episode_length=env.cfg.episode.length,
+                   randomise={k: list(v) for k, v in env.cfg.randomise.active.items()}, wall_time_s=wall,
                    device=device_info(), versions=package_versions())
     return summary, result
 
@@ -135,7 +136,7 @@ def eval_command(args: argparse.Namespace) -> int:
     desc = f"eval {prober.name} x{args.episodes}"
     with progress_bar(cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
-    summary.update(prober_record(args, prober))
+    summary.update(prober_record(args, prober), overrides=list(args.set or []))
     one = None  # the belief figure's episode; every process runs it (a collective under jax.distributed)
     if args.plots:
         one = make_runner(env, prober, record_belief=True)(jax.random.PRNGKey(args.seed), 1)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shlex
 import subprocess
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -226,8 +227,14 @@ def repeat_command(model: str, summary: dict[str, Any]) -> str:
     s = summary
     return (f"isli eval --checkpoint models/{model} --backend {s['backend']} --n {s['n_agents']} "
             f"--episodes {s['episodes']} --seed {s['seed']}"
-            + ("" if s.get("leader") is None else f" --leader {s['leader']}")
+            + ("" if s.get("leader") is None else f" --leader {s['leader']}") + set_flags(s)
             + (" --transfer" if s.get("transfer") else "") + sampling_label(s)[1])
+
+
+def set_flags(summary: dict[str, Any]) -> str:
+    """The ``--set KEY=VALUE`` flags of a summary's scenario overrides (``overrides``, recorded since
+    ``isli sweep`` and the randomise block; none in older files), each quoted for the shell."""
+    return "".join(f" --set {shlex.quote(item)}" for item in summary.get("overrides") or [])
 
 
 def committed_sweeps(root: Path | str = ROOT) -> list[tuple[str, dict[str, Any]]]:
@@ -251,5 +258,5 @@ def sweep_command(summary: dict[str, Any]) -> str:
             f"--episodes {s['episodes_per_point']} --seed {s['seed']}"
             + ("" if s.get("max_batch") is None else f" --max-batch {s['max_batch']}")
             + ("" if s.get("leader") is None else f" --leader {s['leader']}")
-            + "".join(f" --set {item}" for item in s.get("overrides") or [])
+            + set_flags(s)
             + (" --transfer" if s.get("transfer") else "") + sampling_label(s)[1])

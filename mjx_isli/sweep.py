@@ -3,7 +3,8 @@
     isli sweep --checkpoint models/mjx-n6 --axis floor_friction=0.4,0.6,0.8,1.0 --axis mass=0.7,0.9,1.2
                [--axis mass_spread=0,0.2] [--episodes 1000] [--seed 0] [--max-batch 16384] [--out DIR]
 
-The axes are the MJX backend's per-env parameters (``backends.mjx.MjxParams``):
+The axes are the MJX backend's per-env parameters (``backends.mjx.MjxParams``; config.PHYSICAL_AXES, the
+same as the ranges that ``--set randomise.NAME=[lo,hi]`` draws per episode in training):
 
     floor_friction      the wheel-floor sliding friction coefficient
     mass                every robot's true mass, kg (the controller keeps assuming mjx.robot_mass)
@@ -43,15 +44,7 @@ from typing import Any
 import numpy as np
 
 from mjx_isli.atomic import atomic_write, write_json
-
-# axis -> (lowest allowed value, whether the bound is included, highest allowed value or None, meaning)
-AXES = {
-    "floor_friction": (0.0, False, None, "wheel-floor sliding friction coefficient"),
-    "mass": (0.0, False, None, "every robot's true mass, kg"),
-    "motor_gain": (0.0, False, None, "every robot's actual / commanded drive force"),
-    "mass_spread": (0.0, True, 1.0, "per-robot mass drawn from mass x [1 - s, 1 + s]"),
-    "motor_gain_spread": (0.0, True, 1.0, "per-robot gain drawn from motor_gain x [1 - s, 1 + s]"),
-}
+from mjx_isli.config import PHYSICAL_AXES, axis_bound
 
 
 def parse_axes(items: list[str] | None) -> dict[str, list[float]]:
@@ -62,25 +55,23 @@ def parse_axes(items: list[str] | None) -> dict[str, list[float]]:
         name, sep, raw = item.partition("=")
         if not sep:
             raise ValueError(f"--axis expects NAME=V1,V2,..., got {item!r}")
-        if name not in AXES:
-            raise ValueError(f"--axis {name!r} is not a swept parameter; one of {sorted(AXES)}")
+        if name not in PHYSICAL_AXES:
+            raise ValueError(f"--axis {name!r} is not a swept parameter; one of {sorted(PHYSICAL_AXES)}")
         if name in axes:
             raise ValueError(f"--axis {name} is given twice")
         try:
             values = [float(v) for v in raw.split(",")]
         except ValueError:
             raise ValueError(f"--axis {name}={raw!r}: values must be numbers, comma-separated") from None
-        low, closed, high, _ = AXES[name]
+        bound, ok = axis_bound(name)
         for v in values:
-            ok = math.isfinite(v) and (v >= low if closed else v > low) and (high is None or v < high)
-            if not ok:
-                bound = f"{'>=' if closed else '>'} {low}" + ("" if high is None else f" and < {high}")
+            if not ok(v):
                 raise ValueError(f"--axis {name}={v!r} is invalid: must be {bound}")
         if len(set(values)) != len(values):
             raise ValueError(f"--axis {name}={raw!r} repeats a value")
         axes[name] = values
     if not axes:
-        raise ValueError(f"give at least one --axis NAME=V1,V2,... (NAME one of {sorted(AXES)})")
+        raise ValueError(f"give at least one --axis NAME=V1,V2,... (NAME one of {sorted(PHYSICAL_AXES)})")
     return axes
 
 
@@ -146,6 +137,9 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
         raise ValueError(f"--backend={env.backend!r} has no physical parameter to sweep (the point mass "
                          "follows eqs 1-2 exactly); sweep --backend mjx (with --transfer for a point-mass "
                          "prober)")
+    if env.randomised:
+        raise ValueError(f"--set randomise.{sorted(env.cfg.randomise.active)[0]}: a sweep sets every point's "
+                         "physics itself; sweep the axes with --axis instead")
     nominal = nominal_values(env.cfg)
     points = grid_points(axes, nominal)
     per_call, calls = plan(len(points), episodes, max_batch)
@@ -212,7 +206,8 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     add_scenario_args(p, backend_default="mjx, the backend with parameters to sweep")
     add_prober_args(p)
     p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
-                   help=f"a swept parameter and its values, one of {', '.join(AXES)}; repeat for a grid")
+                   help=f"a swept parameter and its values, one of {', '.join(PHYSICAL_AXES)}; repeat for a "
+                   "grid")
     add_episode_args(p, 1000, "episodes per grid point", "directory for sweep.json, sweep.npz and sweep.png")
     p.add_argument("--max-batch", type=int, default=16_384, help="envs per batched call (points x episodes)")
     p.set_defaults(func=sweep_command)

@@ -43,6 +43,10 @@ class Backend(Protocol):
     def default_params(self) -> Any:
         """Per-env physical parameters (pytree of arrays) for the nominal model."""
 
+    def draw_params(self, key: jax.Array) -> Any:
+        """One episode's parameters drawn from the scenario's ``randomise`` ranges (domain randomisation);
+        called only where the scenario has one: a backend without parameters refuses a range when built."""
+
     def init(self, positions: jax.Array, params: Any, key: jax.Array) -> Any:
         """Physics state with agents at rest at ``positions`` (N + 1, 2)."""
 

@@ -22,6 +22,9 @@ refreshes the whole pool, only
   (2) as the fallback, whenever an env finishes while its pending state is already used (or was made for
       other ``params``: a slot's params set after ``reset``), which happens without stagger or with
       short episodes: the pool is refreshed first, then that step's finished envs take theirs.
+Under domain randomisation (``cfg.randomise``, ``IsliEnv.randomised``) an episode's physics is drawn
+from its own key: the pending state is ``reset(rng)`` of the env's ``rng`` alone, so each episode of a
+slot runs on new physics, and a pending state is never stale for its params.
 So the pool changes when the reset is computed, never what it is: the episodes are exactly those of
 resetting each finished env from its own ``rng``, and no episode starts from a key that an earlier
 episode of any env started from. ``Pool.refreshes`` and ``Pool.fallbacks`` count (1) + (2) and (2).
@@ -91,8 +94,9 @@ class TrainingWrapper(Wrapper):
     A finished env takes its pending first state from the pool (module docstring) under ``lax.cond`` on
     "any env done"; the pool's batched reset runs under its own ``lax.cond``, on the rare steps that
     refresh it.
-    ``reset(keys, params)`` takes per-env physical parameters (a (B, ...) pytree, domain
-    randomisation; the backend's defaults if None); each slot keeps its parameters across episodes.
+    ``reset(keys, params)`` takes per-env physical parameters (a (B, ...) pytree; the backend's defaults
+    if None); each slot keeps its parameters across episodes. Under the scenario's ``randomise`` ranges
+    each episode draws its own instead, and ``params`` is refused.
 
     ``stagger=True`` starts each env's first episode at a random step of the episode (its step counter
     drawn uniformly in [0, length)), so that the envs' episodes end at different times: with every env
@@ -110,12 +114,16 @@ class TrainingWrapper(Wrapper):
         self._step = jax.vmap(env.step)
 
     def _pending(self, es) -> tuple[Any, jax.Array]:
-        """The first state and observation of each env's next episode, from its ``rng`` and ``params``."""
-        fresh = self._reset_with_params(es.rng, es.params)
+        """The first state and observation of each env's next episode, from its ``rng`` and ``params`` (from
+        its ``rng`` alone under domain randomisation: the episode draws its own)."""
+        fresh = self._reset(es.rng) if self.env.randomised else self._reset_with_params(es.rng, es.params)
         return fresh.pipeline_state, fresh.obs
 
     def reset(self, rng: jax.Array, params: Any = None, stagger: bool | None = None) -> State:
         """``stagger``: None takes the wrapper's setting; False gives whole first episodes (evaluation)."""
+        if params is not None and self.env.randomised:
+            raise ValueError("per-env params conflict with the scenario's randomise ranges "
+                             f"({sorted(self.env.cfg.randomise.active)}): each episode draws its own")
         state = self._reset(rng) if params is None else self._reset_with_params(rng, params)
         batch = rng.shape[0]
         pending, pending_obs = self._pending(state.pipeline_state)
@@ -153,7 +161,9 @@ class TrainingWrapper(Wrapper):
         nxt = nxt.replace(info=info)
 
         # A pending state is spent once taken, or if the slot's params were changed since it was made.
-        spent = pool.used | _differs(pool.pipeline_state.params, es.params, done.shape[0])
+        spent = pool.used
+        if not self.env.randomised:  # randomised, a pending state's params are its own episode's draw
+            spent = spent | _differs(pool.pipeline_state.params, es.params, done.shape[0])
         fallback = jnp.any(done & spent)  # an env ends with no valid pending state: refresh first
         refresh = fallback | (jnp.mean(spent) > self.refresh_fraction)
 

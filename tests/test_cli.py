@@ -64,4 +64,7 @@ def test_checkpoint_env_is_the_checkpoints_own():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     meta, env = checkpoint_env(os.path.join(root, "models", "mjx-n6"))
     assert (meta["backend"], meta["n_agents"]) == ("mjx", 6)
-    assert (env.backend, env.n_agents) == ("mjx", 6) and env.cfg.to_dict() == meta["scenario"]
+    assert (env.backend, env.n_agents) == ("mjx", 6)
+    stored = env.cfg.to_dict()
+    assert {k: stored[k] for k in meta["scenario"]} == meta["scenario"]  # a block it predates: the default
+    assert not env.randomised

@@ -178,3 +178,28 @@ def test_an_evaluation_sampled_at_a_temperature_reads_so(repo_script):
     text = model_card.card(str(root / "models" / "mjx-n6"), "one NVIDIA H100", "isli train ...",
                            [str(root / "eval" / "results" / "mjx-n6" / "summary_sampled_T2_cpu1000.json")])
     assert "(actions sampled at T = 2)" in text and "T = 2 actions" not in text
+
+
+def test_a_card_names_the_domain_randomisation_of_training_and_of_an_evaluation(repo_script, tmp_path):
+    """Ranges drawn per episode (config.RandomiseConfig): a row of the card where training drew them, a line
+    and the --set flags that repeat an evaluation that drew them; neither in a card of nominal physics."""
+    model_card = repo_script("eval/model_card.py")
+    root = Path(__file__).resolve().parents[1]
+    meta = json.loads((root / "models/mjx-n6/meta.json").read_text())
+    summary = json.loads((root / "eval/results/mjx-n6/summary_random.json").read_text())
+    model = tmp_path / "m"
+    model.mkdir()
+    (model / "meta.json").write_text(json.dumps(meta))
+    (tmp_path / "nominal.json").write_text(json.dumps(summary))
+    nominal = model_card.card(str(model), "hw", "cmd", [str(tmp_path / "nominal.json")])
+    assert "randomis" not in nominal and "--set" not in nominal
+    meta["scenario"]["randomise"] = {"floor_friction": [0.3, 1.0], "mass": [0.7, 1.2], "motor_gain": None}
+    (model / "meta.json").write_text(json.dumps(meta))
+    drawn = dict(summary, randomise={"mass": [0.7, 1.2]}, overrides=["randomise.mass=[0.7,1.2]"])
+    (tmp_path / "drawn.json").write_text(json.dumps(drawn))
+    text = model_card.card(str(model), "hw", "cmd", [str(tmp_path / "drawn.json")])
+    row = ("| domain randomisation | drawn uniformly per episode: floor_friction [0.3, 1], "
+           "mass [0.7, 1.2] kg |")
+    assert row in text
+    assert "- physics drawn uniformly per episode: mass [0.7, 1.2] kg" in text
+    assert " --set 'randomise.mass=[0.7,1.2]'`" in text

@@ -3,9 +3,11 @@ and that a run replaces each summary whole (the commands themselves are faked: n
 
 import json
 import os
+import shlex
 
 import pytest
 
+from mjx_isli.cli import build_parser
 from mjx_isli.provenance import repeat_command
 
 CPU = {"platform": "cpu", "device_kind": "cpu"}
@@ -80,6 +82,12 @@ def test_the_table_command_spells_out_every_setting():
                                       "--seed 2 --leader 3 --transfer --temperature 2")
     assert repeat_command("m", _summary(CPU)) == ("isli eval --checkpoint models/m --backend pointmass "
                                                   "--n 6 --episodes 10000 --seed 0")
+    randomised = dict(_summary(CPU, backend="mjx"),
+                      overrides=["randomise.mass=[0.7,1.2]", "mjx.sim_dt=0.005"])
+    command = repeat_command("m", randomised)
+    assert command.endswith(" --set 'randomise.mass=[0.7,1.2]' --set mjx.sim_dt=0.005")  # quoted for a shell
+    args = build_parser().parse_args(shlex.split(command)[1:])
+    assert args.set == ["randomise.mass=[0.7,1.2]", "mjx.sim_dt=0.005"] and args.backend == "mjx"
 
 
 def test_summaries_gpu_first_then_in_the_cards_order(tree):

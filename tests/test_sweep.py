@@ -136,9 +136,12 @@ def test_a_sweep_is_titled_by_its_checkpoint_and_how_it_acted():
     assert sweep.title(dict(base, prober="oracle", checkpoint=None)) == "oracle, mjx, N = 6, greedy"
 
 
-def test_the_cli_refuses_the_point_mass_backend_and_a_bad_axis(capsys):
+def test_the_cli_refuses_the_point_mass_backend_a_bad_axis_and_randomisation(capsys):
     assert main(["sweep", "--policy", "oracle", "--backend", "pointmass", "--axis", "mass=1.0",
                  "--no-progress"]) == 2
     assert "--backend='pointmass' has no physical parameter" in capsys.readouterr().err
     assert main(["sweep", "--policy", "oracle", "--axis", "mass=-1", "--no-progress"]) == 2
     assert "--axis mass=-1.0 is invalid" in capsys.readouterr().err
+    assert main(["sweep", "--policy", "oracle", "--axis", "mass=1.0", "--set", "randomise.mass=[0.7,1.2]",
+                 "--no-progress"]) == 2  # a sweep sets the physics of its points; it draws none
+    assert "--set randomise.mass: a sweep sets every point's physics itself" in capsys.readouterr().err

@@ -78,6 +78,26 @@ class MjxBackend:
             motor_gain=jnp.ones((self.n_robots,), jnp.float32),
         )
 
+    def draw_params(self, key: jax.Array) -> MjxParams:
+        """One episode's parameters drawn from ``cfg.randomise`` (config.RandomiseConfig): a field without a
+        range keeps its nominal value; per robot, mass = m (1 + s_m u_m) and gain = g (1 + s_g u_g), u
+        uniform in [-1, 1], as in ``isli sweep``'s grid points (sweep.point_params)."""
+        r, m, n = self.cfg.randomise, self.cfg.mjx, self.n_robots
+        keys = jax.random.split(key, 7)
+
+        def draw(k: jax.Array, rng: tuple[float, float] | None, nominal: float) -> jax.Array:
+            if rng is None:
+                return jnp.float32(nominal)
+            return jax.random.uniform(k, (), jnp.float32, rng[0], rng[1])
+
+        friction = draw(keys[0], r.floor_friction, m.floor_friction)
+        mass, gain = draw(keys[1], r.mass, m.robot_mass), draw(keys[2], r.motor_gain, 1.0)
+        mass_spread, gain_spread = draw(keys[3], r.mass_spread, 0.0), draw(keys[4], r.motor_gain_spread, 0.0)
+        u_mass = jax.random.uniform(keys[5], (n,), jnp.float32, -1.0, 1.0)
+        u_gain = jax.random.uniform(keys[6], (n,), jnp.float32, -1.0, 1.0)
+        return MjxParams(floor_friction=friction, mass=mass * (1.0 + mass_spread * u_mass),
+                         motor_gain=gain * (1.0 + gain_spread * u_gain))
+
     def model_for(self, params: MjxParams) -> mjx.Model:
         """The mjx.Model with ``params`` written in (mass-derived constants rescaled, issue 1607)."""
         idx, model = self.index, self.model

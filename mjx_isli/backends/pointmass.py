@@ -29,6 +29,10 @@ class PointMassBackend:
     name = "pointmass"
 
     def __init__(self, cfg: ScenarioConfig):
+        if cfg.randomise.active:
+            name, rng = next(iter(cfg.randomise.active.items()))
+            raise ValueError(f"config field randomise.{name}={list(rng)!r} needs the mjx backend: a point "
+                             "mass has no physical parameter to randomise")
         self.cfg = cfg
         self.dt = cfg.episode.ctrl_dt
         half = jnp.array([cfg.arena.width / 2, cfg.arena.height / 2], jnp.float32) - BODY_RADIUS
