@@ -12,6 +12,9 @@
 #        train/gpu_sweep.sh "$OUT" 1.5 6:0:ff 6:1            (the feed-forward ablation, a second seed)
 #        train/gpu_sweep.sh "$OUT" 4 6:0:mjx:models/pointmass-n6   (MJX, fine-tuned; tag n6_s0_mjx_init)
 #        INIT=models/pointmass-n6 ... 6:0:mjx                 (the same: INIT is the default for :mjx)
+#        TRAIN_ARGS="--set randomise.mass=[0.7,1.2] --set randomise.mass_spread=[0,0.1] --ppo
+#            lr_warmup_updates=32" ... "$OUT" 6 6:0:mjx:models/mjx-n6   (domain-randomised MJX fine-tune:
+#            each episode's physics drawn from the ranges, docs/MECANUM.md; evaluated on the nominal one)
 #        TRAIN_ARGS="--ppo network.pooling=attention" FIT=1 ... "$OUT" 2.5 10:0 30:0::/tmp/run_n10_s0:4.0
 #            (a curriculum over N: an attention-pooled prober, which fits every N, trained 2.5 minutes at
 #            N = 10, then 4 more at N = 30 from it; tags n10_s0, n30_s0_init)
