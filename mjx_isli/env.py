@@ -102,7 +102,8 @@ class IsliEnv(Env):
         return self.reset_with_params(rng, params)
 
     def reset_with_params(self, rng: jax.Array, params) -> State:
-        """Reset with given per-env physical parameters (domain randomisation keeps them per slot)."""
+        """Reset with given per-env physical parameters: a sweep's grid point, or a slot's own, which the
+        training wrapper keeps across its episodes where the scenario draws none (``reset`` draws them)."""
         k_gen, k_phys, k_next = jax.random.split(rng, 3)
         pos0, leader, corner, goal = self.generator(k_gen)
         physics = self.physics.init(pos0, params, k_phys)
