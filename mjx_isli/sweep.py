@@ -221,7 +221,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     from mjx_isli import distributed
     from mjx_isli.cli import progress_bar, scenario_from_args
     from mjx_isli.env import make_env
-    from mjx_isli.evaluate import make_prober, prober_record
+    from mjx_isli.evaluate import make_prober, run_record
 
     axes = parse_axes(args.axis)  # before any JAX work: bad input fails at once
     n_points = math.prod(len(v) for v in axes.values())
@@ -237,7 +237,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     with progress_bar(calls * cfg.episode.length, desc, lead and not args.no_progress) as bar:
         summary, arrays = sweep(env, prober, axes, args.episodes, args.seed, args.max_batch, args.chunk,
                                 progress=bar.update)
-    summary.update(prober_record(args, prober), overrides=list(args.set or []))
+    summary.update(run_record(args, prober))
     if lead:
         if args.out:
             write_sweep(args.out, summary, arrays)
