@@ -13,6 +13,7 @@ process's devices and the results gathered to each; process 0 alone shows the pr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -38,14 +39,20 @@ def device_info() -> dict[str, Any]:
             "process_count": jax.process_count()}
 
 
-def checkpoint_env(path: str) -> tuple[dict[str, Any], IsliEnv]:
+def checkpoint_env(path: str, randomised: bool = False) -> tuple[dict[str, Any], IsliEnv]:
     """The metadata of the checkpoint at ``path`` (a checkpoint folder, or a run folder: its newest) and an
-    env of its own scenario and backend, the one it was trained in."""
-    from mjx_isli.config import from_dict
+    env of its own scenario and backend, the one it was trained in, on the nominal physics: a
+    domain-randomised checkpoint's ``randomise`` ranges are kept only if ``randomised``. So the eval/
+    scripts (eval/paired.py, ...) measure what ``isli eval`` measures, which runs the nominal physics
+    unless given the same ``--set randomise.*`` flags."""
+    from mjx_isli.config import RandomiseConfig, from_dict
     from mjx_isli.ppo.checkpoint import load_meta
 
     meta = load_meta(path)
-    return meta, make_env(from_dict(meta["scenario"]), backend=meta["backend"])
+    cfg = from_dict(meta["scenario"])
+    if not randomised:
+        cfg = dataclasses.replace(cfg, randomise=RandomiseConfig())
+    return meta, make_env(cfg, backend=meta["backend"])
 
 
 def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False,

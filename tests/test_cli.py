@@ -68,3 +68,19 @@ def test_checkpoint_env_is_the_checkpoints_own():
     stored = env.cfg.to_dict()
     assert {k: stored[k] for k in meta["scenario"]} == meta["scenario"]  # a block it predates: the default
     assert not env.randomised
+
+
+def test_checkpoint_env_runs_a_randomised_checkpoint_on_the_nominal_physics(tmp_path):
+    """A domain-randomised checkpoint: checkpoint_env drops its ranges (as isli eval does) unless asked."""
+    from mjx_isli.evaluate import checkpoint_env
+
+    with open(os.path.join(os.path.dirname(N6), "mjx-n6", "meta.json")) as f:
+        meta = json.load(f)
+    meta["scenario"]["randomise"] = {"mass": [0.7, 1.2], "floor_friction": [0.3, 1.0]}
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    _, nominal = checkpoint_env(str(tmp_path))
+    assert not nominal.randomised and not nominal.cfg.randomise.active
+    _, drawn = checkpoint_env(str(tmp_path), randomised=True)
+    assert drawn.randomised
+    assert drawn.cfg.randomise.active == {"mass": (0.7, 1.2), "floor_friction": (0.3, 1.0)}
+    assert nominal.cfg.mjx == drawn.cfg.mjx and nominal.cfg.swarm == drawn.cfg.swarm

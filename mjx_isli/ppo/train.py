@@ -177,7 +177,10 @@ def evaluate(env: Any, network: ActorCritic, params: Any, key: jax.Array, n_envs
              length: int, greedy: bool = True, sharding: NamedSharding | None = None) -> dict:
     """``n_envs`` fresh episodes of ``length`` steps; means over those that finished (all, at the limit).
 
-    ``sharding``, if given, splits the env axis of the episodes' state over devices.
+    ``sharding``, if given, splits the env axis of the episodes' state over devices. The episodes are those
+    of ``env``, the training env: under domain randomisation (``cfg.randomise``) each draws its physics,
+    as Brax's PPO evaluates with its randomisation function, so the figures track the training objective
+    (``isli eval`` gives the nominal physics' figures).
     Returns () float32 ``eval_return``, ``eval_accuracy`` (fraction identified) and ``eval_episodes``.
     """
     k_reset, k_act = jax.random.split(key)
