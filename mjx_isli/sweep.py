@@ -206,8 +206,9 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     add_scenario_args(p, backend_default="mjx, the backend with parameters to sweep")
     add_prober_args(p)
     p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
-                   help=f"a swept parameter and its values, one of {', '.join(PHYSICAL_AXES)}; repeat for a "
-                   "grid")
+                   help="a swept parameter and its values; repeat for a grid. NAME: " + "; ".join(
+                       f"{name} ({meaning}, {axis_bound(name)[0]})"
+                       for name, (*_, meaning) in PHYSICAL_AXES.items()))
     add_episode_args(p, 1000, "episodes per grid point", "directory for sweep.json, sweep.npz and sweep.png")
     p.add_argument("--max-batch", type=int, default=16_384, help="envs per batched call (points x episodes)")
     p.set_defaults(func=sweep_command)

@@ -1,5 +1,6 @@
 """isli sweep: the grid, the per-episode parameters, and one small MJX sweep checked against isli eval."""
 
+import argparse
 import json
 import shlex
 
@@ -37,6 +38,16 @@ def test_no_axis_or_a_repeated_axis_is_refused():
         sweep.parse_axes([])
     with pytest.raises(ValueError, match="--axis mass is given twice"):
         sweep.parse_axes(["mass=0.8", "mass=1.0"])
+
+
+def test_the_axis_help_gives_every_axis_its_meaning_and_bound():
+    """--axis's help comes from config.PHYSICAL_AXES, the table of the refusals and the randomise ranges."""
+    from mjx_isli.config import PHYSICAL_AXES, axis_bound
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    axis = next(a for a in sub.choices["sweep"]._actions if a.dest == "axis")
+    for name, (*_, meaning) in PHYSICAL_AXES.items():
+        assert f"{name} ({meaning}, {axis_bound(name)[0]})" in axis.help
 
 
 def test_the_grid_is_the_product_of_the_axes_first_axis_slowest_the_rest_nominal():
