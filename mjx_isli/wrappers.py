@@ -113,6 +113,11 @@ class TrainingWrapper(Wrapper):
         self._reset_with_params = jax.vmap(env.reset_with_params)
         self._step = jax.vmap(env.step)
 
+    def episode_params(self, state: State) -> Any:
+        """The per-env physical parameters of each env's current episode, a (B, ...) pytree (the backend's
+        ``params``: under domain randomisation, the episodes' draws)."""
+        return state.pipeline_state.params
+
     def _pending(self, es) -> tuple[Any, jax.Array]:
         """The first state and observation of each env's next episode, from its ``rng`` and ``params`` (from
         its ``rng`` alone under domain randomisation: the episode draws its own)."""

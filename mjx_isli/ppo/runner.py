@@ -27,7 +27,7 @@ from tensorboardX import SummaryWriter
 from mjx_isli.networks.actor_critic import size_independent
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import PPOConfig, ppo_from_dict
-from mjx_isli.ppo.train import RunnerState, Trainer, TrainState
+from mjx_isli.ppo.train import PHYSICS_PREFIX, RunnerState, Trainer, TrainState
 from mjx_isli.provenance import code_identity, lineage_env_steps
 
 # Fields of a checkpoint's metadata that must match the run that resumes it.
@@ -145,6 +145,24 @@ def _jsonable(x: Any) -> Any:
     return json.loads(json.dumps(x))
 
 
+def physics_line(metrics: dict[str, np.ndarray]) -> tuple[dict[str, list[float]], dict[str, np.ndarray]]:
+    """Split a call's metrics into (``{field: [min, mean, max]}`` over the call's updates of the physical
+    parameters that vary across the envs, the other metrics). Without domain randomisation every env runs
+    the nominal physics and nothing varies: the physics metrics are dropped, and no line gets a "physics"
+    entry."""
+    rest = {k: v for k, v in metrics.items() if not k.startswith(PHYSICS_PREFIX)}
+    varied: dict[str, list[float]] = {}
+    for key in metrics:
+        if key.startswith(PHYSICS_PREFIX) and key.endswith("_mean"):
+            name = key[len(PHYSICS_PREFIX):-len("_mean")]
+            lo, hi = metrics[f"{PHYSICS_PREFIX}{name}_min"], metrics[f"{PHYSICS_PREFIX}{name}_max"]
+            if np.any(hi > lo):
+                varied[name] = [float(np.min(lo)), float(np.mean(metrics[key])), float(np.max(hi))]
+                rest.update({f"{PHYSICS_PREFIX}{name}_{s}": metrics[f"{PHYSICS_PREFIX}{name}_{s}"]
+                             for s in ("min", "mean", "max")})
+    return varied, rest
+
+
 def _log(writer: SummaryWriter, prefix: str, metrics: dict[str, np.ndarray], first_step: int,
          steps_per_update: int) -> None:
     """Write (k,) arrays of per-update metrics at the env-step count after each update."""
@@ -239,7 +257,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                 runner = runner.replace(horizon=placed)
             t0 = time.monotonic()
             runner, metrics = trainer.run(runner, min(cfg.updates_per_call, cfg.num_updates - done))
-            metrics = jax.device_get(metrics)
+            physics, metrics = physics_line(jax.device_get(metrics))
             last_call = time.monotonic() - t0
             _log(writer, "train", metrics, done * spu, spu)
             done, call = int(runner.update), call + 1
@@ -266,6 +284,8 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                 line["episode_return"] = float(np.average(metrics["episode_return"][finished], weights=w))
                 line["accuracy"] = float(np.average(metrics["accuracy"][finished], weights=w))
                 line["episodes"] = int(w.sum())  # how many whole episodes those two are means of
+            if physics:  # domain randomisation: the range and mean of what the envs' episodes drew
+                line["physics"] = physics
             if "eval_acc" in postfix and (call % cfg.eval_every == 0 or done == cfg.num_updates):
                 line.update({f"eval_{k.removeprefix('eval_')}": float(v) for k, v in ev.items()})
             jsonl.write(json.dumps(line) + "\n")

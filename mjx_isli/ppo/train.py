@@ -207,6 +207,21 @@ def evaluate(env: Any, network: ActorCritic, params: Any, key: jax.Array, n_envs
     return {"eval_episodes": totals[0], "eval_return": totals[1] / n, "eval_accuracy": totals[2] / n}
 
 
+PHYSICS_PREFIX = "physics_"  # metrics of the envs' current physical parameters (physics_stats)
+
+
+def physics_stats(params: Any) -> dict[str, jax.Array]:
+    """() min, mean and max over the envs (and robots) of each leaf of a (B, ...) pytree of per-env
+    physical parameters (``TrainingWrapper.episode_params``), as ``physics_<field>_{min,mean,max}``:
+    under domain randomisation, what the batch's current episodes drew (the host logs the fields that vary,
+    ``runner.physics_line``). The point-mass backend has no such leaf."""
+    out = {}
+    for path, leaf in jax.tree_util.tree_leaves_with_path(params):
+        name = PHYSICS_PREFIX + jax.tree_util.keystr(path, simple=True, separator="_")
+        out.update({f"{name}_min": leaf.min(), f"{name}_mean": leaf.mean(), f"{name}_max": leaf.max()})
+    return out
+
+
 class Trainer:
     """PPO bound to one batched env (TrainingWrapper API), its EnvSpec and a PPOConfig.
 
@@ -251,6 +266,8 @@ class Trainer:
             # the step size of this update's last gradient step
             metrics["learning_rate"] = learning_rate(
                 self.cfg, r.update * self.cfg.update_epochs * self.cfg.num_minibatches - 1, r.horizon)
+            if hasattr(self.env, "episode_params"):  # the ISLI envs (not the cue task of the tests)
+                metrics.update(physics_stats(self.env.episode_params(r.rollout.env_state)))
             return r, metrics
 
         return jax.lax.scan(body, runner, None, length=n_updates)
