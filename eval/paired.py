@@ -6,7 +6,8 @@ is more than chance (exact McNemar test on the episodes where they disagree).
 
 For each seed, both checkpoints run ``isli eval --seed SEED``'s episodes (greedy actions, or both sampled
 at ``--temperature T``) in the env of the first checkpoint's scenario; the second is loaded into that env,
-whose observation and action spaces it must share. An episode's initial state and leader come from the
+whose observation and action spaces it must share (``--transfer``: it may come from the other backend, as
+``isli eval --transfer``). An episode's initial state and leader come from the
 seed alone (rollout.py), so episode i is the same start for both; the script checks that the leaders
 match. Accuracies equal those of ``isli eval`` with the same seed (and ``--temperature``) on the same
 device. Written: per seed and pooled over the seeds, both accuracies, the four paired counts (both, first
@@ -58,12 +59,14 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray, return_a: np.ndarray | N
 
 
 def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str,
-         temperature: float | None = None) -> dict[str, Any]:
+         temperature: float | None = None, transfer: bool = False) -> dict[str, Any]:
     _, env = checkpoint_env(first)
-    probers = [make_prober(env, None, c, temperature=temperature) for c in (first, second)]
+    probers = [make_prober(env, None, c, temperature=temperature, transfer=transfer and c == second)
+               for c in (first, second)]
     runners = [make_runner(env, p) for p in probers]  # one compiled rollout per prober, for every seed
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
-                           "greedy": temperature is None, "temperature": temperature, "seeds": {}}
+                           "greedy": temperature is None, "temperature": temperature, "transfer": transfer,
+                           "seeds": {}}
     hits: list[list[np.ndarray]] = [[], []]
     returns: list[list[np.ndarray]] = [[], []]
     for seed in seeds:
@@ -93,5 +96,8 @@ if __name__ == "__main__":
     ap.add_argument("out", help="the JSON file to write")
     ap.add_argument("--temperature", type=float, metavar="T",
                     help="both probers sample at temperature T (isli eval --temperature) instead of greedy")
+    ap.add_argument("--transfer", action="store_true",
+                    help="the second checkpoint may come from the other backend (isli eval --transfer), e.g. "
+                    "the point-mass prober paired with an MJX one on the MJX robots")
     a = ap.parse_args()
-    main(a.first, a.second, a.episodes, a.seeds, a.out, a.temperature)
+    main(a.first, a.second, a.episodes, a.seeds, a.out, a.temperature, a.transfer)

@@ -53,3 +53,12 @@ def test_a_prober_of_another_swarm_size_is_refused(repo_script, tmp_path):
     with pytest.raises(ValueError, match="n_agents=10"):  # before any episode runs
         paired.main("models/pointmass-n6", "models/pointmass-n10", 4, [0], str(tmp_path / "x.json"))
     assert not (tmp_path / "x.json").exists()
+
+
+def test_a_prober_of_the_other_backend_needs_transfer(repo_script, tmp_path):
+    """The point-mass prober on the MJX robots beside mjx-n6: refused, naming the backend, before any episode
+    runs unless --transfer (which isli eval --transfer's tests run)."""
+    paired = repo_script("eval/paired.py")
+    with pytest.raises(ValueError, match="backend"):
+        paired.main("models/mjx-n6", "models/pointmass-n6", 4, [0], str(tmp_path / "x.json"))
+    assert not (tmp_path / "x.json").exists()
