@@ -3,7 +3,8 @@
 Each host call runs ``updates_per_call`` PPO updates in one jitted scan (``Trainer.run``); between calls
 the host updates the progress bar (env steps, steps/s, return, accuracy, ETA), writes TensorBoard
 scalars under ``OUT/tb`` and one JSON line per call to ``OUT/metrics.jsonl`` (the plots read it; it
-carries the loss diagnostics too, so a GPU run that brings back only that file shows them), runs
+carries the loss diagnostics too, so a GPU run that brings back only that file shows them, and under
+domain randomisation the range of the physics that the episodes drew, ``physics_line``), runs
 a greedy evaluation every ``eval_every`` calls and a checkpoint every ``checkpoint_every`` calls, at the
 end, and when the wall-clock budget runs out. A run resumed from a checkpoint continues exactly where it
 stopped: the checkpoint holds the whole RunnerState.
