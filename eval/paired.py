@@ -61,8 +61,8 @@ def paired_counts(hit_a: np.ndarray, hit_b: np.ndarray, return_a: np.ndarray | N
 def main(first: str, second: str, episodes: int, seeds: list[int], out_path: str,
          temperature: float | None = None, transfer: bool = False) -> dict[str, Any]:
     _, env = checkpoint_env(first)
-    probers = [make_prober(env, None, c, temperature=temperature, transfer=transfer and c == second)
-               for c in (first, second)]
+    probers = [make_prober(env, None, c, temperature=temperature, transfer=transfer and i == 1)
+               for i, c in enumerate((first, second))]
     runners = [make_runner(env, p) for p in probers]  # one compiled rollout per prober, for every seed
     out: dict[str, Any] = {"checkpoints": [first, second], "backend": env.backend, "n_agents": env.n_agents,
                            "greedy": temperature is None, "temperature": temperature, "transfer": transfer,
