@@ -155,12 +155,12 @@ def physics_line(metrics: dict[str, np.ndarray]) -> tuple[dict[str, list[float]]
     varied: dict[str, list[float]] = {}
     for key in metrics:
         if key.startswith(PHYSICS_PREFIX) and key.endswith("_mean"):
-            name = key[len(PHYSICS_PREFIX):-len("_mean")]
-            lo, hi = metrics[f"{PHYSICS_PREFIX}{name}_min"], metrics[f"{PHYSICS_PREFIX}{name}_max"]
+            stem = key.removesuffix("_mean")  # physics_<field>
+            lo, mean, hi = (metrics[f"{stem}_{s}"] for s in ("min", "mean", "max"))
             if np.any(hi > lo):
-                varied[name] = [float(np.min(lo)), float(np.mean(metrics[key])), float(np.max(hi))]
-                rest.update({f"{PHYSICS_PREFIX}{name}_{s}": metrics[f"{PHYSICS_PREFIX}{name}_{s}"]
-                             for s in ("min", "mean", "max")})
+                varied[stem.removeprefix(PHYSICS_PREFIX)] = [float(np.min(lo)), float(np.mean(mean)),
+                                                             float(np.max(hi))]
+                rest.update({f"{stem}_{s}": metrics[f"{stem}_{s}"] for s in ("min", "mean", "max")})
     return varied, rest
 
 
