@@ -31,7 +31,6 @@ recorded in its place while the others still run.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import math
@@ -869,49 +868,3 @@ def run_bench(out: str, profile: Profile, sections: Sequence[str] = SECTIONS, pr
     doc["complete"] = True
     report.flush()
     return doc
-
-
-def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``bench`` on an ``argparse`` subparsers object; the parsed args carry ``func``."""
-    p = subparsers.add_parser("bench", help="measure env, training, eval and policy throughput (JSON)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", required=True, help="JSON output path (rewritten after every measurement)")
-    p.add_argument("--profile", choices=("auto", *PROFILES), default="auto",
-                   help="sizes of the run (default: gpu when a GPU is present, else cpu)")
-    p.add_argument("--quick", action="store_true", help="the quick profile: this CPU, a minute or two")
-    p.add_argument("--sections", default=",".join(SECTIONS), help=f"comma list out of {','.join(SECTIONS)}")
-    p.add_argument("--max-seconds", type=float, default=None, help="time budget (default: the profile's)")
-    p.add_argument("--set", action="append", metavar="FIELD=VALUE",
-                   help="override a profile field, JSON value, e.g. --set batch=[1024,4096]")
-    p.set_defaults(func=bench_command)
-    return p
-
-
-def bench_command(args: argparse.Namespace) -> int:
-    from mjx_isli.cli import parse_overrides
-
-    if args.quick and args.profile not in ("auto", "quick"):
-        raise ValueError(f"--quick conflicts with --profile {args.profile}")
-    name = "quick" if args.quick else (detect_profile() if args.profile == "auto" else args.profile)
-    overrides = parse_overrides(args.set)
-    if args.max_seconds is not None:
-        overrides["max_seconds"] = args.max_seconds
-    profile = profile_with_overrides(name, overrides)
-    sections = [s.strip() for s in args.sections.split(",") if s.strip()]
-    arguments = {k: v for k, v in vars(args).items() if k != "func"}
-    doc = run_bench(args.out, profile, sections, profile_name=name, arguments=arguments)
-    print(table(doc))
-    print(f"wrote {args.out}")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mjx_isli.bench --out PATH ...``: the bench without the rest of the ``isli`` CLI."""
-    parser = argparse.ArgumentParser(prog="isli")
-    add_bench_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["bench", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -269,6 +269,13 @@ def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
+def check_temperature(temperature: Any, field: str = "temperature") -> None:
+    """ValueError naming ``field`` unless ``temperature`` is a finite number > 0: a sampling temperature,
+    of the JAX prober (``ppo/prober.py``, as ``--temperature``) and of the numpy one (``deploy.py``)."""
+    if not (_finite(temperature) and temperature > 0):
+        raise ValueError(f"{field}={temperature!r} is invalid: must be a finite number > 0")
+
+
 def validate(cfg: ScenarioConfig) -> None:
     """Raise ValueError naming the first invalid field."""
     positive = {

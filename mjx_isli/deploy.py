@@ -2,8 +2,8 @@
 
 The paper's robots (Raspberry Pi 4 boards under ROS 2) run the policy at up to 80 Hz, 12.5 ms a step,
 and should not need JAX, Flax or an accelerator to do it. ``export_policy`` (which needs JAX) turns a
-checkpoint into one self-contained file; ``NumpyPolicy`` (numpy only: this module imports nothing else at
-module level) runs it, one env at a time:
+checkpoint into one self-contained file; ``NumpyPolicy`` (numpy only: at module level this module imports
+nothing else but the package's standard-library-only atomic.py and config.py) runs it, one env at a time:
 
     isli export --checkpoint models/pointmass-n6 --out policy.npz     # where JAX is installed
     policy = NumpyPolicy.load("policy.npz")                         # on the robot
@@ -70,7 +70,6 @@ JAX's, which moves the outputs by float32 rounding only (tests/test_deploy.py bo
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -81,6 +80,7 @@ from typing import Any
 import numpy as np
 
 from mjx_isli.atomic import atomic_write
+from mjx_isli.config import check_temperature
 
 EXPORT_KIND = "isli-numpy-policy"
 EXPORT_FORMAT = 1  # bump when the file layout changes
@@ -231,14 +231,6 @@ def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
 
 
 # -- numpy policy ------------------------------------------------------------------------------------
-
-def check_temperature(temperature: Any, field: str = "temperature") -> None:
-    """ValueError naming ``field`` unless ``temperature`` is a finite number > 0: a sampling temperature,
-    here and in the JAX prober (``ppo/prober.py``, as ``--temperature``)."""
-    if not (isinstance(temperature, int | float) and not isinstance(temperature, bool)
-            and math.isfinite(temperature) and temperature > 0):
-        raise ValueError(f"{field}={temperature!r} is invalid: must be a finite number > 0")
-
 
 def _layer_norm(x: np.ndarray, scale: np.ndarray, bias: np.ndarray) -> np.ndarray:
     """flax ``nn.LayerNorm`` (use_fast_variance: var = E[x^2] - E[x]^2, clipped at 0) over the last axis."""
@@ -492,28 +484,3 @@ class NumpyPolicy:
         v = np.asarray(velocity, np.float32) + self.accel(action) * np.float32(self.meta["ctrl_dt"])
         speed = np.linalg.norm(v)
         return v * np.float32(min(1.0, self.meta["prober_max_speed"] / max(float(speed), 1e-12)))
-
-
-# -- CLI ---------------------------------------------------------------------------------------------
-
-def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``export`` on an ``argparse`` subparsers object; the parsed args carry ``func``."""
-    p = subparsers.add_parser("export", help="write a checkpoint's policy as one numpy-only .npz",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", required=True,
-                   help="run directory or checkpoint folder of a trained prober")
-    p.add_argument("--out", required=True, help="output .npz path (written atomically)")
-    p.set_defaults(func=export_command)
-    return p
-
-
-def export_command(args: argparse.Namespace) -> int:
-    meta = export_policy(args.checkpoint, args.out)
-    net = meta["network"]
-    kind = "S5" if net["memory"] else "feed-forward"
-    if pooling_of(meta) == "attention":
-        kind += ", attention-pooled (any N)"
-    print(f"wrote {args.out}: {kind} policy, N={meta['n_agents']}, {meta['action_mode']} actions, "
-          f"{os.path.getsize(args.out) / 2**20:.1f} MiB, from update {meta['source']['update']} "
-          f"({meta['source']['env_steps']} env steps, {meta['source']['backend']})")
-    return 0

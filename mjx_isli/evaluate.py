@@ -1,29 +1,22 @@
-"""Evaluation harness: ``isli eval`` over a trained checkpoint or a baseline prober by name.
+"""Evaluation harness (``isli eval``, cli/eval.py): a trained checkpoint or a baseline prober by name.
 
 All episodes run side by side in one batched, jitted rollout (``rollout.make_runner``); the host only
-advances the progress bar between chunks of steps. Writes ``summary.json`` (headline figures, with the
-device and package versions) and ``episodes.npz`` (per-episode arrays), and on request the paper's
-evaluation figures (``plots.py``).
-
-``--distributed`` (one process per host, ``distributed.py``): the episodes are split over every
-process's devices and the results gathered to each; process 0 alone shows the progress bar, writes
-``--out`` and prints, and no process returns before process 0 has written.
+advances the progress bar between chunks of steps. ``write_results`` writes ``summary.json`` (headline
+figures, with the device and package versions) and ``episodes.npz`` (per-episode arrays), and on
+request the paper's evaluation figures (``plots.py``). Under ``jax.distributed`` (``distributed.py``)
+the episodes are split over every process's devices and the results gathered to each.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import time
 from typing import Any
 
 import jax
 import numpy as np
-from jax.experimental import multihost_utils
 
-from mjx_isli import distributed
 from mjx_isli.atomic import atomic_write, write_json
 from mjx_isli.baselines import make_baseline
 from mjx_isli.env import IsliEnv, make_env
@@ -96,69 +89,6 @@ def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64
                    randomise={k: list(v) for k, v in env.cfg.randomise.active.items()}, wall_time_s=wall,
                    device=device_info(), versions=package_versions())
     return summary, result
-
-
-def add_episode_args(p: argparse.ArgumentParser, episodes: int, episodes_help: str | None,
-                     out_help: str) -> None:
-    """The flags of an evaluation over many episodes (``isli eval``, ``isli sweep``): --episodes, --seed,
-    --out, --chunk, --no-progress and the --distributed group."""
-    p.add_argument("--episodes", type=int, default=episodes, help=episodes_help)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help=out_help)
-    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
-    p.add_argument("--no-progress", action="store_true")
-    distributed.add_distributed_args(p, "the episodes")
-
-
-def run_record(args: argparse.Namespace, prober, env: IsliEnv) -> dict[str, Any]:
-    """How a summary's prober and scenario were chosen: its checkpoint, whether it ran on the other
-    backend, whether it sampled (as ``make_prober`` chose) and at which temperature, the --set
-    overrides, and the MJX robot model (``mjx.robot``; None on the point-mass backend), which a
-    checkpoint's own scenario may set without any override."""
-    sample = args.checkpoint is not None and not prober.greedy
-    return {"checkpoint": args.checkpoint, "transfer": bool(args.transfer and args.checkpoint),
-            "sample": sample, "temperature": prober.temperature if sample else None,
-            "overrides": list(args.set or []),
-            "robot": env.cfg.mjx.robot if env.backend == "mjx" else None}
-
-
-def add_eval_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from mjx_isli.cli import add_prober_args, add_scenario_args
-
-    p = subparsers.add_parser("eval", help="evaluate a checkpoint or a baseline prober over many episodes")
-    add_scenario_args(p)
-    add_prober_args(p)
-    add_episode_args(p, 10_000, None, "directory for summary.json, episodes.npz and plots")
-    p.add_argument("--plots", action="store_true", help="also write the evaluation figures (PNG) to --out")
-    p.set_defaults(func=eval_command)
-    return p
-
-
-def eval_command(args: argparse.Namespace) -> int:
-    from mjx_isli.cli import progress_bar, scenario_from_args
-
-    if args.plots and not args.out:
-        raise ValueError("--plots needs --out DIR")
-    distributed.initialize(args)  # before any other JAX call
-    lead = jax.process_index() == 0
-    cfg = scenario_from_args(args)
-    env = make_env(cfg, backend=args.backend)
-    prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer, args.temperature)
-    desc = f"eval {prober.name} x{args.episodes}"
-    with progress_bar(cfg.episode.length, desc, lead and not args.no_progress) as bar:
-        summary, result = evaluate(env, prober, args.episodes, args.seed, args.chunk, progress=bar.update)
-    summary.update(run_record(args, prober, env))
-    one = None  # the belief figure's episode; every process runs it (a collective under jax.distributed)
-    if args.plots:
-        one = make_runner(env, prober, record_belief=True)(jax.random.PRNGKey(args.seed), 1)
-    if lead:
-        if args.out:
-            write_results(args.out, summary, result, one, f"{prober.name}, {env.backend}, N={env.n_agents}",
-                          cfg.episode.ctrl_dt)
-        print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
-    if jax.process_count() > 1:  # no process returns before process 0 has written
-        multihost_utils.sync_global_devices("isli eval: results written")
-    return 0
 
 
 def write_results(out: str, summary: dict, result: dict, belief_episode: dict | None, title: str,

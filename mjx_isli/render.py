@@ -23,7 +23,6 @@ With none of them an MP4 request raises and names the remedies (``--gif`` always
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import importlib
@@ -444,63 +443,3 @@ def _encode(path: Path, frames: Iterable[np.ndarray], fps: float) -> str:
     finally:
         writer.release()
     return "opencv-mp4v"
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'640x480' -> (640, 480)."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--size expects WxH in px, e.g. 640x480, got {text!r}") from None
-    return w, h
-
-
-def add_render_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from mjx_isli.cli import add_prober_args, add_scenario_args
-
-    p = subparsers.add_parser("render", help="render episodes offscreen (EGL) to an MP4 or GIF video")
-    add_scenario_args(p)
-    add_prober_args(p)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--episodes", type=int, default=1, help="episodes, batched, shown one after the other")
-    p.add_argument("--steps", type=int, default=None, help="control steps per episode (default: all)")
-    p.add_argument("--out", default="episode.mp4", help="output file (.mp4, or .gif)")
-    p.add_argument("--gif", action="store_true", help="write a GIF (Pillow) instead of an MP4")
-    p.add_argument("--camera", choices=CAMERAS, default="top")
-    p.add_argument("--size", type=parse_size, default=(640, 480), help="WxH px of one view with its panel")
-    p.add_argument("--fps", type=float, default=20.0, help="video frame rate, frames/s")
-    p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time")
-    p.add_argument("--side-by-side", action="store_true",
-                   help="render the pointmass and mjx backends from the same seed next to each other")
-    p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=render_command)
-    return p
-
-
-def render_command(args: argparse.Namespace) -> int:
-    from mjx_isli.cli import progress_bar, scenario_from_args
-    from mjx_isli.evaluate import make_prober
-
-    cfg = scenario_from_args(args)
-    check_view(args.size, args.camera)  # before the rollouts, which may take minutes
-    shown = frame_steps(args.steps or cfg.episode.length, cfg.episode.ctrl_dt, args.fps, args.speed)
-    out = Path(args.out).with_suffix(".gif") if args.gif else Path(args.out)
-    show = not args.no_progress
-    backends = ("pointmass", "mjx") if args.side_by_side else (args.backend,)
-    trajectories = []
-    for name in backends:
-        env = make_env(cfg, backend=name)
-        # side by side, one checkpoint drives both backends: one of them is a transfer
-        transfer = args.transfer or args.side_by_side
-        prober = make_prober(env, args.policy, args.checkpoint, args.sample, transfer, args.temperature)
-        with progress_bar(args.steps or cfg.episode.length, f"rollout {prober.name} on {name}", show) as bar:
-            trajectories.append(record_episode(env, prober, args.seed, args.episodes, args.steps,
-                                               progress=bar.update))
-    n_frames = args.episodes * shown.size
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with progress_bar(n_frames, f"render {out.name}", show) as bar:
-        frames = iter_frames(trajectories, cfg, args.size, args.camera, args.fps, args.speed, bar.update)
-        writer = write_video(out, frames, args.fps)
-    width = args.size[0] * len(backends)
-    print(f"wrote {out}: {n_frames} frames, {width}x{args.size[1]} px, {args.fps:g} frames/s ({writer})")
-    return 0

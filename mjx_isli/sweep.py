@@ -35,13 +35,9 @@ others) into ``--out``.
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
-import math
 import os
 import time
-from typing import Any
 
 import numpy as np
 
@@ -209,58 +205,6 @@ def title(summary: dict) -> str:
     transfer = " (trained on point masses)" if summary.get("transfer") else ""
     return (f"{name}{transfer}, {backend_label(summary)}, N = {summary['n_agents']}, "
             f"{sampling_label(summary)[0] or 'greedy'}")
-
-
-def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from mjx_isli.cli import add_prober_args, add_scenario_args
-    from mjx_isli.evaluate import add_episode_args
-
-    p = subparsers.add_parser("sweep", help="evaluate a prober over a grid of physical parameters (MJX)")
-    add_scenario_args(p, backend_default="mjx, the backend with parameters to sweep")
-    add_prober_args(p)
-    p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
-                   help="a swept parameter and its values; repeat for a grid. NAME: " + "; ".join(
-                       f"{name} ({meaning}, {axis_bound(name)[0]})"
-                       for name, (*_, meaning) in PHYSICAL_AXES.items()))
-    add_episode_args(p, 1000, "episodes per grid point", "directory for sweep.json, sweep.npz and sweep.png")
-    p.add_argument("--max-batch", type=int, default=16_384, help="envs per batched call (points x episodes)")
-    p.set_defaults(func=sweep_command)
-    return p
-
-
-def sweep_command(args: argparse.Namespace) -> int:
-    import jax
-    from jax.experimental import multihost_utils
-
-    from mjx_isli import distributed
-    from mjx_isli.cli import progress_bar, scenario_from_args
-    from mjx_isli.env import make_env
-    from mjx_isli.evaluate import make_prober, run_record
-
-    axes = parse_axes(args.axis)  # before any JAX work: bad input fails at once
-    n_points = math.prod(len(v) for v in axes.values())
-    _, calls = plan(n_points, args.episodes, args.max_batch)
-    distributed.initialize(args)
-    lead = jax.process_index() == 0
-    if args.backend is None:
-        args.backend = "mjx"  # not the checkpoint's: only MJX has parameters to sweep
-    cfg = scenario_from_args(args)
-    env = make_env(cfg, backend=args.backend)
-    prober = make_prober(env, args.policy, args.checkpoint, args.sample, args.transfer, args.temperature)
-    desc = f"sweep {prober.name}: {n_points} points x{args.episodes}"
-    with progress_bar(calls * cfg.episode.length, desc, lead and not args.no_progress) as bar:
-        summary, arrays = sweep(env, prober, axes, args.episodes, args.seed, args.max_batch, args.chunk,
-                                progress=bar.update)
-    summary.update(run_record(args, prober, env))
-    if lead:
-        if args.out:
-            write_sweep(args.out, summary, arrays)
-        print(format_table(summary))
-        if not args.out:
-            print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
-    if jax.process_count() > 1:  # no process returns before process 0 has written
-        multihost_utils.sync_global_devices("isli sweep: results written")
-    return 0
 
 
 def format_table(summary: dict) -> str:

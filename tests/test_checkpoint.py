@@ -10,8 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_isli.cli import train as train_cli
 from mjx_isli.config import default_config
-from mjx_isli.ppo import checkpoint, cli
+from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo import runner as runner_module
 from mjx_isli.ppo.config import preset
 from mjx_isli.ppo.cue_env import CueEnv
@@ -253,14 +254,14 @@ def test_load_prober_acts_like_the_trained_policy(uninterrupted):
 
 def _args(**kw):
     parser = argparse.ArgumentParser()
-    cli.add_train_parser(parser.add_subparsers(dest="command"))
+    train_cli.add_parser(parser.add_subparsers(dest="command"))
     argv = ["train"] + [x for k, v in kw.items() for x in ((f"--{k}",) if v is True else (f"--{k}", str(v)))]
     return parser.parse_args(argv)
 
 
 def test_cli_fresh_and_resumed_configs(tmp_path):
-    scenario, ppo, backend, seed = cli.resolve_configs(_args(out=tmp_path, preset="smoke", n=4, steps=1024,
-                                                             ff=True, seed=7))
+    scenario, ppo, backend, seed = train_cli.resolve_configs(_args(out=tmp_path, preset="smoke", n=4,
+                                                                   steps=1024, ff=True, seed=7))
     assert scenario.swarm.n_agents == 4 and ppo.total_steps == 1024 and not ppo.network.memory
     assert (backend, seed) == ("pointmass", 7)
     with pytest.raises(SystemExit):  # argparse refuses an unknown preset
@@ -270,27 +271,27 @@ def test_cli_fresh_and_resumed_configs(tmp_path):
     meta = {"format": checkpoint.FORMAT, "ppo": ppo.to_dict(), "scenario": scenario.to_dict(),
             "backend": "pointmass", "n_agents": 4, "seed": 7, "update": 1}
     (ck / "meta.json").write_text(json.dumps(meta))
-    resumed = cli.resolve_configs(_args(out=tmp_path, resume=tmp_path))
+    resumed = train_cli.resolve_configs(_args(out=tmp_path, resume=tmp_path))
     assert resumed[1] == ppo and resumed[0] == default_config(n_agents=4) and resumed[2:] == ("pointmass", 7)
     with pytest.raises(ValueError, match="--n=6"):
-        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, n=6))
+        train_cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, n=6))
     with pytest.raises(ValueError, match="--backend='mjx'"):
-        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, backend="mjx"))
+        train_cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, backend="mjx"))
     with pytest.raises(ValueError, match="--preset='paper'"):
-        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, preset="paper"))
+        train_cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, preset="paper"))
 
 
 def test_cli_scenario_and_ppo_overrides(tmp_path):
-    scenario, ppo, _, _ = cli.resolve_configs(_args(out=tmp_path, preset="smoke", ppo="update_epochs=2",
+    scenario, ppo, _, _ = train_cli.resolve_configs(_args(out=tmp_path, preset="smoke", ppo="update_epochs=2",
                                                     set="mjx.floor_friction=0.5"))
     assert ppo.update_epochs == 2 and ppo.num_envs == preset("smoke").num_envs
     assert scenario.mjx.floor_friction == 0.5 and scenario.swarm.n_agents == 6
     with pytest.raises(ValueError, match="update_epochs"):
-        cli.resolve_configs(_args(out=tmp_path, preset="smoke", ppo="update_epochs=0"))
+        train_cli.resolve_configs(_args(out=tmp_path, preset="smoke", ppo="update_epochs=0"))
     with pytest.raises(ValueError, match="floor_friction"):
-        cli.resolve_configs(_args(out=tmp_path, set="mjx.floor_friction=-1"))
+        train_cli.resolve_configs(_args(out=tmp_path, set="mjx.floor_friction=-1"))
     with pytest.raises(ValueError, match="fresh run"):
-        cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, ppo="update_epochs=2"))
+        train_cli.resolve_configs(_args(out=tmp_path, resume=tmp_path, ppo="update_epochs=2"))
 
 
 def test_package_versions_name_the_source_tree_where_uninstalled(monkeypatch):

@@ -44,7 +44,7 @@ def test_swarm_size_and_backend_default_to_the_checkpoints():
     import argparse
     import os
 
-    from mjx_isli.cli import scenario_from_args
+    from mjx_isli.cli.args import scenario_from_args
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     model = os.path.join(root, "models", "pointmass-n10")

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from mjx_isli import distributed
+from mjx_isli.cli import args as cli_args
 from mjx_isli.ppo import checkpoint
 
 SMOKE = ["--preset", "smoke", "--set", "episode.length=24", "--no-progress"]  # 4 updates, 2 per host call
@@ -178,7 +178,7 @@ def test_printed_drops_interleaved_gloo_messages():
 def _args(*argv: str) -> argparse.Namespace:
     """``argv`` parsed by the flags that ``isli train`` and ``isli eval`` take."""
     p = argparse.ArgumentParser()
-    distributed.add_distributed_args(p, "the envs")
+    cli_args.add_distributed_args(p, "the envs")
     return p.parse_args(list(argv))
 
 
@@ -186,12 +186,12 @@ def test_initialize_passes_the_heartbeat_timeout_only_where_given(monkeypatch):
     calls = []
     monkeypatch.setattr(jax.distributed, "initialize", lambda **kw: calls.append(kw))
     given = ["--distributed", "--coordinator", "localhost:1234", "--num-processes", "2", "--process-id", "0"]
-    distributed.initialize(_args(*given))
-    distributed.initialize(_args(*given, "--heartbeat-timeout", "15"))
+    cli_args.start_distributed(_args(*given))
+    cli_args.start_distributed(_args(*given, "--heartbeat-timeout", "15"))
     cluster = {"coordinator_address": "localhost:1234", "num_processes": 2, "process_id": 0}
     assert calls == [cluster, dict(cluster, heartbeat_timeout_seconds=15)]
     with pytest.raises(ValueError, match="--heartbeat-timeout must be"):
-        distributed.initialize(_args(*given, "--heartbeat-timeout", "0"))
+        cli_args.start_distributed(_args(*given, "--heartbeat-timeout", "0"))
     with pytest.raises(ValueError, match="--heartbeat-timeout need --distributed"):
-        distributed.initialize(_args("--heartbeat-timeout", "15"))
+        cli_args.start_distributed(_args("--heartbeat-timeout", "15"))
     assert len(calls) == 2

@@ -16,6 +16,7 @@ from PIL import Image
 
 from mjx_isli import overlay, render, scene
 from mjx_isli.baselines import make_baseline
+from mjx_isli.cli import render as render_cli
 from mjx_isli.config import default_config
 from mjx_isli.env import make_env
 from mjx_isli.rollout import make_runner
@@ -193,13 +194,13 @@ def test_bad_sizes_rejected(cfg):
     with pytest.raises(ValueError, match="at least"):
         render.FrameRenderer(cfg, (64, 48))
     with pytest.raises(argparse.ArgumentTypeError):
-        render.parse_size("640x")
-    assert render.parse_size("320X240") == (320, 240)
+        render_cli.parse_size("640x")
+    assert render_cli.parse_size("320X240") == (320, 240)
 
 
 def test_cli_side_by_side_both_backends(tmp_path, capsys):
     parser = argparse.ArgumentParser(prog="isli")
-    render.add_render_parser(parser.add_subparsers(dest="command"))
+    render_cli.add_parser(parser.add_subparsers(dest="command"))
     out = tmp_path / "sbs.mp4"
     args = parser.parse_args(["render", "--policy", "oracle", "--side-by-side", "--steps", "4",
                               "--size", "160x120", "--gif", "--out", str(out), "--no-progress",

@@ -39,7 +39,7 @@ if compgen -G ".gl/*.deb" > /dev/null && command -v nvidia-smi > /dev/null; then
     --out "$out/episode_gpu.mp4" --no-progress > /dev/null 2>> "$keep/train.log"
 fi
 tar -cf "$out/run.tar" -C "$keep" .
-python3 -m mjx_isli.bench --out "$out/bench_gpu.json" --max-seconds "${BENCH_S:-100}" 2>&1 | tail -n 25
+python3 -m mjx_isli.cli bench --out "$out/bench_gpu.json" --max-seconds "${BENCH_S:-100}" 2>&1 | tail -n 25
 tail -n 2 "$run/metrics.jsonl"
 grep -h '"accuracy"' "$keep"/summary_*.json
 ls -l "$out"

@@ -36,7 +36,7 @@ if compgen -G "$run_dir/ckpt_*/meta.json" > /dev/null; then
 else
   args+=(--preset "$preset")
 fi
-python3 -m mjx_isli.ppo.cli train "${args[@]}" "$@" 2>&1 | tee "$out_dir/train.log"
+python3 -m mjx_isli.cli train "${args[@]}" "$@" 2>&1 | tee "$out_dir/train.log"
 
 # keep only the newest checkpoint (the runner keeps three)
 ckpts=("$out_dir"/ckpt_*)

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_isli.deploy import check_temperature
+from mjx_isli.config import check_temperature
 from mjx_isli.networks.actor_critic import (
     ActorCritic,
     init_params,

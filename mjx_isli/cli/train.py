@@ -17,35 +17,30 @@ point-mass prober on the MJX backend), with a fresh optimiser; the swarm size an
 ``--max-minutes M`` stops (with a checkpoint) before a host call would pass M minutes; the learning rate
 then falls over --steps and is not at its end yet unless ``--fit-schedule`` fits the schedule to M.
 
-``add_train_parser(subparsers)`` registers the subcommand on the project's argparse; ``python -m
-mjx_isli.ppo.cli train ...`` runs it stand-alone.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 import jax
 
-from mjx_isli import distributed
+from mjx_isli.cli.args import add_distributed_args, parse_overrides, start_distributed
 from mjx_isli.config import default_config, from_dict
-from mjx_isli.env import make_env
+from mjx_isli.env import BACKENDS, make_env
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import PRESETS, ppo_from_dict, preset
 from mjx_isli.ppo.runner import run_meta, run_training
 from mjx_isli.ppo.train import env_spec, make_train
 from mjx_isli.wrappers import TrainingWrapper
 
-BACKENDS = ("pointmass", "mjx")
 
-
-def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``train`` on an ``argparse`` subparsers object; the parsed args carry ``func``."""
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser("train", help="train the prober with PPO (S5 policy)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--backend", choices=BACKENDS, default=None, help="physics backend (default pointmass)")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default=None,
+                   help="physics backend (default pointmass)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="PPO preset (default paper)")
     p.add_argument("--n", type=int, default=None, help="swarm size N (default 6)")
     p.add_argument("--steps", type=int, default=None, help="total env steps (default: the preset's)")
@@ -66,8 +61,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="with --max-minutes: the learning rate reaches lr_end when the budget ends (as "
                         "estimated from the host calls' wall clock), not at --steps, if it ends first")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    distributed.add_distributed_args(p, "the envs")
-    p.set_defaults(func=train_command)
+    add_distributed_args(p, "the envs")
+    p.set_defaults(func=run)
     return p
 
 
@@ -87,8 +82,6 @@ def _preset_part(ppo: Any) -> dict[str, Any]:
 
 def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     """(ScenarioConfig, PPOConfig, backend, seed) of a fresh or resumed run; ValueError on conflicts."""
-    from mjx_isli.cli import parse_overrides  # here: mjx_isli.cli imports this module
-
     scenario_overrides = parse_overrides(getattr(args, "set", None))
     ppo_overrides = parse_overrides(getattr(args, "ppo", None))
     if args.resume is not None:
@@ -116,8 +109,8 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     return scenario, ppo, args.backend or "pointmass", args.seed if args.seed is not None else 0
 
 
-def train_command(args: argparse.Namespace) -> int:
-    distributed.initialize(args)  # before any other JAX call
+def run(args: argparse.Namespace) -> int:
+    start_distributed(args)  # before any other JAX call
     scenario, ppo, backend, seed = resolve_configs(args)
     env = make_env(scenario, backend=backend)
     trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))
@@ -129,13 +122,3 @@ def train_command(args: argparse.Namespace) -> int:
         print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
     return 0
 
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="isli")
-    add_train_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

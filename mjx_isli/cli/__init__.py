@@ -1,0 +1,48 @@
+"""Command-line entry point ``isli``: rollout, train, eval, sweep, bench, render, export.
+
+One module per subcommand (``add_parser`` registers it, ``run`` carries it out), the arguments that
+several share in ``args``. This package is the top layer: the library never imports it
+(tests/test_layers.py). Errors in user input (bad config values, unknown names, mismatched checkpoints)
+become one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import io
+import sys
+
+COMMANDS = ("rollout", "train", "eval", "sweep", "bench", "render", "export")  # modules of this package
+
+# Brax imports optional GPU backends eagerly and prints a line per missing one; the CLI has no use
+# for them and the lines read like errors.
+_QUIET_IMPORT_PREFIXES = ("Failed to import warp", "Failed to import mujoco_warp")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="isli", description="Interaction-based swarm leader identification")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"mjx_isli.cli.{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from mjx_isli import xla_cpu
+
+    xla_cpu.configure()  # before any JAX computation: XLA reads its CPU flags when the client starts
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        import brax.envs  # noqa: F401  (imported once here, quietly; see _QUIET_IMPORT_PREFIXES)
+    for line in buf.getvalue().splitlines():
+        if not line.startswith(_QUIET_IMPORT_PREFIXES):
+            print(line)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as e:
+        print(f"isli {args.command}: error: {e}", file=sys.stderr)
+        return 2

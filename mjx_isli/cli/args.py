@@ -1,0 +1,147 @@
+"""Arguments that several ``isli`` subcommands share: the scenario, the prober, an evaluation's episodes,
+``--distributed``, and how a summary records the choices they made."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from mjx_isli import distributed
+
+# jax.distributed.initialize's default heartbeat_timeout_seconds in jax 0.10.2 and 0.11.2 (this project's
+# CPU and GPU versions), for the help text; without --heartbeat-timeout jax's own default applies
+JAX_HEARTBEAT_TIMEOUT_S = 100
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """``--set swarm.max_speed=0.25`` pairs -> dotted-key dict; values parsed as JSON where possible."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, raw = item.split("=", 1)
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def add_scenario_args(p: argparse.ArgumentParser,
+                      backend_default: str = "the checkpoint's, else pointmass") -> None:
+    p.add_argument("--backend", default=None,
+                   help=f"physics backend: pointmass | mjx (default: {backend_default})")
+    p.add_argument("--n", type=int, default=None,
+                   help="swarm size N, leader included (default: the checkpoint's, else 6)")
+    p.add_argument("--leader", type=int, default=None, help="fix the leader's index (default: random)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario field, e.g. --set prober.interaction_radius=0.3")
+
+
+def add_prober_args(p: argparse.ArgumentParser) -> None:
+    """--checkpoint PATH | --policy NAME (exactly one), --sample, --temperature and --transfer."""
+    from mjx_isli.baselines import BASELINES
+
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="run directory or checkpoint folder of a trained prober")
+    src.add_argument("--policy", choices=sorted(BASELINES), help="a baseline prober by name")
+    p.add_argument("--sample", action="store_true", help="sample a checkpoint's actions, not the argmax")
+    p.add_argument("--temperature", type=float, metavar="T",
+                   help="sample a checkpoint's actions at temperature T > 0 (logits / T; 1 is --sample)")
+    p.add_argument("--transfer", action="store_true",
+                   help="accept a checkpoint trained on the other backend (point mass <-> MJX transfer)")
+
+
+def add_distributed_args(p: argparse.ArgumentParser, split: str) -> None:
+    """``--distributed``, ``--coordinator``, ``--num-processes``, ``--process-id`` and
+    ``--heartbeat-timeout`` on ``p``; ``split`` names what is split over the devices in the help text."""
+    p.add_argument("--distributed", action="store_true",
+                   help=f"call jax.distributed.initialize() first: one process per host, {split} split over "
+                        "every host's devices, process 0 writing (eval/PERFORMANCE.md); on SLURM, Open MPI "
+                        "or Cloud TPU the three flags below are detected, elsewhere give them")
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="with --distributed: process 0's address and a free port, the same for every process")
+    p.add_argument("--num-processes", type=int, default=None, help="with --distributed: how many processes")
+    p.add_argument("--process-id", type=int, default=None, help="with --distributed: this one's, 0 .. H-1")
+    p.add_argument("--heartbeat-timeout", type=int, default=None, metavar="S",
+                   help="with --distributed: seconds without a heartbeat after which a process counts as "
+                        "lost and the others stop, e.g. while they wait at a barrier for a process 0 that "
+                        f"crashed (default: jax's, {JAX_HEARTBEAT_TIMEOUT_S} s)")
+
+
+def start_distributed(args: argparse.Namespace) -> None:
+    """With ``--distributed``, ``distributed.initialize`` from the flags (call it before any other JAX call);
+    ValueError naming the flags where they are given without --distributed, or naming --heartbeat-timeout
+    where it is below 1 s."""
+    given = [args.coordinator, args.num_processes, args.process_id, args.heartbeat_timeout]
+    if not args.distributed:
+        if any(v is not None for v in given):
+            raise ValueError("--coordinator, --num-processes, --process-id and --heartbeat-timeout need "
+                             "--distributed")
+        return
+    if args.heartbeat_timeout is not None and args.heartbeat_timeout < 1:
+        raise ValueError(f"--heartbeat-timeout must be a whole number of seconds >= 1, got "
+                         f"{args.heartbeat_timeout}")
+    distributed.initialize(args.coordinator, args.num_processes, args.process_id, args.heartbeat_timeout)
+
+
+def add_episode_args(p: argparse.ArgumentParser, episodes: int, episodes_help: str | None,
+                     out_help: str) -> None:
+    """The flags of an evaluation over many episodes (``isli eval``, ``isli sweep``): --episodes, --seed,
+    --out, --chunk, --no-progress and the --distributed group."""
+    p.add_argument("--episodes", type=int, default=episodes, help=episodes_help)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help=out_help)
+    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
+    p.add_argument("--no-progress", action="store_true")
+    add_distributed_args(p, "the episodes")
+
+
+def scenario_from_args(args: argparse.Namespace):
+    """The scenario of --n, --leader and --set; fills in --n and --backend where they were not given:
+    from ``--checkpoint``'s metadata if there is one, else N = 6 on the point-mass backend."""
+    from mjx_isli.config import default_config
+
+    meta: dict = {}
+    checkpoint = getattr(args, "checkpoint", None)
+    if checkpoint is not None and (args.n is None or args.backend is None):
+        from mjx_isli.ppo.checkpoint import load_meta, require_checkpoint
+
+        meta = load_meta(require_checkpoint(checkpoint))
+    if args.n is None:
+        args.n = int(meta.get("n_agents", 6))
+    if args.backend is None:
+        args.backend = meta.get("backend", "pointmass")
+    overrides = parse_overrides(args.set)
+    if args.leader is not None:
+        overrides["swarm.leader"] = args.leader
+    return default_config(n_agents=args.n, **overrides)
+
+
+def prober_from_args(args: argparse.Namespace, env: Any, transfer: bool | None = None):
+    """The prober of --checkpoint or --policy with --sample, --temperature and --transfer (``transfer``
+    instead of --transfer where given)."""
+    from mjx_isli.evaluate import make_prober
+
+    return make_prober(env, args.policy, args.checkpoint, args.sample,
+                       args.transfer if transfer is None else transfer, args.temperature)
+
+
+def run_record(args: argparse.Namespace, prober: Any, env: Any) -> dict[str, Any]:
+    """How a summary's prober and scenario were chosen: its checkpoint, whether it ran on the other
+    backend, whether it sampled (as ``make_prober`` chose) and at which temperature, the --set
+    overrides, and the MJX robot model (``mjx.robot``; None on the point-mass backend), which a
+    checkpoint's own scenario may set without any override."""
+    sample = args.checkpoint is not None and not prober.greedy
+    return {"checkpoint": args.checkpoint, "transfer": bool(args.transfer and args.checkpoint),
+            "sample": sample, "temperature": prober.temperature if sample else None,
+            "overrides": list(args.set or []),
+            "robot": env.cfg.mjx.robot if env.backend == "mjx" else None}
+
+
+def progress_bar(total: int, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, file=sys.stderr, leave=False)

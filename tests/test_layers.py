@@ -1,0 +1,86 @@
+"""The package's layers only point down: no import cycle among its modules, and the command line
+(mjx_isli/cli/) above everything, imported by none of the library and the only user of argparse.
+
+Every import statement counts, those inside functions included: a deferred import still ties two modules
+together, and only hides a cycle until the call that runs it."""
+
+from __future__ import annotations
+
+import ast
+import graphlib
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "mjx_isli"
+
+
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """{module: the package's modules it imports}, from the source under ``root`` (a package folder)."""
+    base = root.name
+    modules = {}
+    for path in root.rglob("*.py"):
+        parts = path.relative_to(root.parent).with_suffix("").parts
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+
+    def owner(name: str) -> str:  # the module a dotted name lives in
+        while name not in modules and "." in name:
+            name = name.rpartition(".")[0]
+        return name
+
+    graph: dict[str, set[str]] = {}
+    for module, path in modules.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                deps |= {owner(a.name) for a in node.names if a.name.split(".")[0] == base}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
+                    and node.module.split(".")[0] == base:
+                for a in node.names:  # `from pkg import mod` names a module, `from mod import f` its member
+                    full = f"{node.module}.{a.name}"
+                    deps.add(full if full in modules else owner(node.module))
+        graph[module] = deps - {module}
+    return graph
+
+
+def external_imports(path: Path) -> set[str]:
+    """Top-level names of every module that the file at ``path`` imports."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def test_the_package_has_no_import_cycle():
+    graphlib.TopologicalSorter(import_graph(PACKAGE)).prepare()  # raises CycleError naming one
+
+
+def test_the_library_never_imports_the_command_line():
+    below = {m: deps for m, deps in import_graph(PACKAGE).items() if not m.startswith("mjx_isli.cli")}
+    assert below, "no library module found"
+    upward = {m: sorted(d for d in deps if d.startswith("mjx_isli.cli")) for m, deps in below.items()}
+    assert {m: d for m, d in upward.items() if d} == {}
+
+
+def test_only_the_command_line_parses_arguments():
+    cli = PACKAGE / "cli"
+    users = {p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py")
+             if "argparse" in external_imports(p) and not p.is_relative_to(cli)}
+    assert users == set()
+
+
+def test_a_cycle_through_a_deferred_import_is_found(tmp_path):
+    pkg = tmp_path / "mjx_isli"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from mjx_isli.sub.b import f\n")
+    (pkg / "sub" / "b.py").write_text("def f():\n    from mjx_isli import a\n")
+    (pkg / "c.py").write_text("import mjx_isli.a\nfrom mjx_isli.sub import b\n")
+    graph = import_graph(pkg)
+    assert graph["mjx_isli.c"] == {"mjx_isli.a", "mjx_isli.sub.b"}
+    with pytest.raises(graphlib.CycleError):
+        graphlib.TopologicalSorter(graph).prepare()
