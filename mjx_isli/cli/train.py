@@ -1,7 +1,7 @@
 """``isli train``: train the prober with PPO.
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
-               [--resume DIR | --init CKPT] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
+               [--resume DIR | --init CKPT] [--overwrite] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
                [--max-minutes M [--fit-schedule]]
                [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]
                               [--heartbeat-timeout S]]
@@ -12,6 +12,8 @@ overriding the preset's total env steps and ``--ff`` swapping the S5 encoder for
 (``--ppo update_epochs=2``, ``--ppo network.d_model=128``), both validated with the field's name.
 ``--resume DIR`` continues the newest checkpoint in DIR with the configuration stored in it; flags that
 would change that configuration are refused (ValueError naming the field). ``--out`` may equal DIR.
+A fresh run refuses an ``--out`` that holds a run unless ``--overwrite`` (which replaces it); a resumed
+one refuses an ``--out`` holding another run or newer checkpoints of its own (ppo/runner.py).
 ``--init CKPT`` starts a fresh run from the network parameters of a checkpoint (fine-tuning: e.g. the
 point-mass prober on the MJX backend), with a fresh optimiser; the swarm size and spaces must match.
 ``--max-minutes M`` stops (with a checkpoint) before a host call would pass M minutes; the learning rate
@@ -47,6 +49,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="PRNG seed (default 0)")
     p.add_argument("--out", required=True, help="output folder: checkpoints and TensorBoard logs")
     p.add_argument("--resume", default=None, help="run folder (or checkpoint folder) to continue")
+    p.add_argument("--overwrite", action="store_true",
+                   help="a fresh run replaces the run that --out holds (its checkpoints and logs)")
     p.add_argument("--init", default=None, metavar="CKPT",
                    help="start from this checkpoint's network parameters (fine-tune; e.g. point mass -> MJX)")
     p.add_argument("--ff", action="store_true", default=None,
@@ -117,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
     meta = run_meta(trainer, backend, scenario.to_dict(), seed)
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,
-                          progress=not args.no_progress, init_from=args.init, fit_schedule=args.fit_schedule)
+                          progress=not args.no_progress, init_from=args.init, fit_schedule=args.fit_schedule,
+                          overwrite=args.overwrite)
     if jax.process_index() == 0:  # under jax.distributed, process 0 alone prints
         print(f"updates {int(runner.update)} / {ppo.num_updates}, checkpoints in {args.out}")
     return 0

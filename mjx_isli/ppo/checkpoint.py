@@ -37,6 +37,7 @@ from jax.experimental import multihost_utils
 from mjx_isli.distributed import to_host
 
 PREFIX = "ckpt_"
+TMP_PREFIX = ".tmp_ckpt_"  # a checkpoint being written, renamed to PREFIX<update> when complete
 FORMAT = 1  # bump when the layout changes
 SHARD_BYTES = 12 * 2**20  # bytes per state shard; chosen here, under the device's 16 MiB per returned file
 VERSIONED_PACKAGES = ("mjx-isli", "jax", "jaxlib", "flax", "optax", "brax", "numpy", "mujoco", "mujoco-mjx")
@@ -83,12 +84,18 @@ def _fsync_file(path: str) -> None:
 
 
 def save_checkpoint(directory: str, runner: Any, params: Any, meta: dict[str, Any], keep: int = 3) -> str:
-    """Write ``runner`` (any pytree), ``params`` and ``meta`` (JSON-able, with an int ``update``) atomically.
+    """Write ``runner`` (any pytree), ``params`` and ``meta`` (JSON-able, with an int ``update`` and the
+    run's ``run_id``, if it has one) atomically.
 
-    Saving an update that is already on disk is a no-op (the state is the same). Keeps the ``keep``
-    newest checkpoints. Returns the checkpoint's path.
+    Saving an update that this run has on disk already is a no-op (the state is the same); one that
+    another run left there is refused (RuntimeError: ``runner.prepare_run_folder`` keeps runs apart, so
+    this never happens to ``isli train``). Keeps the ``keep`` newest checkpoints of this run, leaving any
+    other run's alone. Returns the checkpoint's path.
     """
     final = os.path.join(directory, f"{PREFIX}{int(meta['update']):09d}")
+    if os.path.isdir(final) and run_id(final) != meta.get("run_id"):
+        raise RuntimeError(f"{final} belongs to another run (run_id {run_id(final)!r}, this one's "
+                           f"{meta.get('run_id')!r}); it is not overwritten")
     flat, _ = jax.tree_util.tree_flatten_with_path(runner)
     # several processes: each gathers (a collective) unless the checkpoint exists, which they all see
     # alike (only this call writes it, and the barrier below ends each call); process 0 writes
@@ -105,7 +112,7 @@ def _write(directory: str, final: str, leaves: dict[str, np.ndarray], params: An
            keep: int) -> None:
     """The checkpoint folder ``final`` from host data: ``leaves`` by their key paths, in flattening order."""
     os.makedirs(directory, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix=".tmp_ckpt_", dir=directory)
+    tmp = tempfile.mkdtemp(prefix=TMP_PREFIX, dir=directory)
     try:
         shards: list[dict[str, np.ndarray]] = [{}]
         size = 0
@@ -131,7 +138,8 @@ def _write(directory: str, final: str, leaves: dict[str, np.ndarray], params: An
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    for old in list_checkpoints(directory)[:-keep]:
+    own = [c for c in list_checkpoints(directory) if run_id(c) == meta.get("run_id")]
+    for old in own[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
 
 
@@ -141,6 +149,28 @@ def list_checkpoints(directory: str) -> list[str]:
         return []
     names = sorted(n for n in os.listdir(directory) if n.startswith(PREFIX) and n[len(PREFIX):].isdigit())
     return [os.path.join(directory, n) for n in names]
+
+
+def run_id(path: str) -> str | None:
+    """The run identity that the checkpoint folder ``path`` records (``meta.json``'s ``run_id``; None for
+    a checkpoint from before run identities, or one whose meta.json cannot be read)."""
+    try:
+        with open(os.path.join(path, "meta.json")) as f:
+            meta = json.load(f)
+    except (OSError, ValueError):
+        return None
+    return meta.get("run_id") if isinstance(meta, dict) else None
+
+
+def remove_orphans(directory: str) -> list[str]:
+    """Remove the temporary folders that interrupted checkpoint writes left in ``directory`` (a write in
+    progress is never one: a run writes its own checkpoints, one at a time). Returns their paths."""
+    if not os.path.isdir(directory):
+        return []
+    orphans = [os.path.join(directory, n) for n in sorted(os.listdir(directory)) if n.startswith(TMP_PREFIX)]
+    for path in orphans:
+        shutil.rmtree(path, ignore_errors=True)
+    return orphans
 
 
 def require_checkpoint(path: str) -> str:

@@ -8,6 +8,11 @@ domain randomisation the range of the physics that the episodes drew, ``physics_
 a greedy evaluation every ``eval_every`` calls and a checkpoint every ``checkpoint_every`` calls, at the
 end, and when the wall-clock budget runs out. A run resumed from a checkpoint continues exactly where it
 stopped: the checkpoint holds the whole RunnerState.
+
+A run folder holds one run (``prepare_run_folder``): its checkpoints carry the run's identity
+(``run_id``), a fresh run refuses a folder that holds another unless told to overwrite it, and a resumed
+run cuts its logs back to the checkpoint it continues, so that every host call is logged exactly once
+however often the run was killed and resumed.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from typing import Any
@@ -25,6 +31,7 @@ import tqdm
 from jax.experimental import multihost_utils
 from tensorboardX import SummaryWriter
 
+from mjx_isli.atomic import atomic_write
 from mjx_isli.networks.actor_critic import size_independent
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import PPOConfig, ppo_from_dict
@@ -34,6 +41,8 @@ from mjx_isli.provenance import code_identity, lineage_env_steps
 # Fields of a checkpoint's metadata that must match the run that resumes it.
 COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
                         "obs_high", "scenario", "ppo")
+METRICS = "metrics.jsonl"  # one line per host call
+TENSORBOARD = "tb"  # TensorBoard's event files
 # ppo_loss's diagnostics that each metrics.jsonl line carries (policy sharpness, step size, value fit)
 DIAGNOSTICS = ("entropy", "approx_kl", "clip_fraction", "policy_loss", "value_loss")
 
@@ -164,6 +173,81 @@ def physics_line(metrics: dict[str, np.ndarray]) -> tuple[dict[str, list[float]]
     return varied, rest
 
 
+def prepare_run_folder(out_dir: str, resumed: dict[str, Any] | None, overwrite: bool = False,
+                       modify: bool = True) -> list[str]:
+    """Make ``out_dir`` ready for a run before any work, or ValueError naming it. ``resumed``: the
+    metadata of the checkpoint that a resumed run continues (None: a fresh run).
+
+    A fresh run refuses a folder that holds a run (checkpoints, metrics.jsonl or tb/) unless
+    ``overwrite``, which removes those first. A resumed run refuses a folder that holds another run's
+    checkpoints (another ``run_id``) or newer ones of its own (continuing an older one would fork the run
+    inside one folder), and cuts metrics.jsonl back to the lines up to the resumed env-step count
+    (TensorBoard's events past it are purged by ``SummaryWriter(purge_step=...)`` in ``run_training``).
+    Temporary folders of interrupted checkpoint writes are removed. ``modify`` False only checks (the
+    processes other than 0 under jax.distributed). Returns the paths removed.
+    """
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ValueError(f"--out {out_dir!r} is a file, not a folder")
+    found = checkpoint.list_checkpoints(out_dir)
+    logs = [p for p in (os.path.join(out_dir, n) for n in (METRICS, TENSORBOARD)) if os.path.exists(p)]
+    removed: list[str] = []
+    if resumed is None:
+        if (found or logs) and not overwrite:
+            held = ", ".join(os.path.basename(p) for p in (found[-1:] + logs))
+            raise ValueError(f"--out {out_dir!r} holds a run ({held}): continue it with --resume {out_dir}, "
+                             "write this one elsewhere, or replace it with --overwrite")
+        removed = found + logs
+    else:
+        if overwrite:
+            raise ValueError("--overwrite applies to a fresh run; a resumed run continues its own folder")
+        mine = resumed.get("run_id")
+        others = [p for p in found if checkpoint.run_id(p) != mine]
+        if others:
+            raise ValueError(f"--out {out_dir!r} holds checkpoints of another run "
+                             f"({os.path.basename(others[-1])}); resume into its folder or an empty one")
+        newer = [p for p in found if checkpoint.load_meta(p)["update"] > resumed["update"]]
+        if newer:
+            raise ValueError(f"--out {out_dir!r} holds {os.path.basename(newer[-1])}, newer than the resumed "
+                             f"update {resumed['update']}: resume from it, or into an empty folder")
+    if not modify:
+        return []
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"--out {out_dir!r} cannot be created: {e.strerror}") from None
+    for path in removed:
+        shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+    removed += checkpoint.remove_orphans(out_dir)
+    if resumed is not None:
+        _cut_metrics(os.path.join(out_dir, METRICS), int(resumed["env_steps"]))
+    return removed
+
+
+def _cut_metrics(path: str, env_steps: int) -> None:
+    """Keep the lines of the metrics.jsonl at ``path`` up to ``env_steps``, dropping those of host calls
+    after that checkpoint and a line cut short by a kill (rewritten atomically; nothing if no file)."""
+    if not os.path.exists(path):
+        return
+    kept = []
+    with open(path) as f:
+        for line in f:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(record, dict) and record.get("env_steps", math.inf) <= env_steps:
+                kept.append(line if line.endswith("\n") else line + "\n")
+    atomic_write(path, lambda f: f.writelines(kept))
+
+
+def new_run_id() -> str:
+    """A fresh run's identity, 16 hex digits, the same on every process under jax.distributed."""
+    words = np.frombuffer(os.urandom(8), np.uint32)
+    if jax.process_count() > 1:
+        words = np.asarray(multihost_utils.broadcast_one_to_all(words), np.uint32)
+    return words.tobytes().hex()
+
+
 def _log(writer: SummaryWriter, prefix: str, metrics: dict[str, np.ndarray], first_step: int,
          steps_per_update: int) -> None:
     """Write (k,) arrays of per-update metrics at the env-step count after each update."""
@@ -174,7 +258,8 @@ def _log(writer: SummaryWriter, prefix: str, metrics: dict[str, np.ndarray], fir
 
 def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: str | None = None,
                  max_seconds: float | None = None, progress: bool = True,
-                 init_from: str | None = None, fit_schedule: bool = False) -> RunnerState:
+                 init_from: str | None = None, fit_schedule: bool = False,
+                 overwrite: bool = False) -> RunnerState:
     """Train until ``cfg.num_updates`` updates are done or ``max_seconds`` of wall clock would be passed.
 
     Args:
@@ -193,6 +278,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
         horizon is refitted to the calls that the remaining time holds at the mean wall clock of the
         calls so far after the first (``fitted_horizon``; the first compiles). Metadata records the
         horizon as ``schedule_updates``.
+      overwrite: a fresh run replaces the run that ``out_dir`` holds (``prepare_run_folder``).
     Returns the final RunnerState.
     """
     if resume is not None and init_from is not None:
@@ -200,15 +286,20 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     if fit_schedule and max_seconds is None:
         raise ValueError("--fit-schedule needs --max-minutes: it fits the learning-rate schedule to it")
     cfg = trainer.cfg
-    os.makedirs(out_dir, exist_ok=True)
+    lead = jax.process_index() == 0  # under jax.distributed, process 0 alone writes and logs
+    saved = checkpoint.load_meta(resume) if resume is not None else None
+    prepare_run_folder(out_dir, saved, overwrite, modify=lead)
     before = 0.0  # s of training wall clock in earlier invocations of this run
-    if resume is not None:
+    purge_step = None  # TensorBoard: events of a resumed run's steps after its checkpoint are dropped
+    if saved is not None:
         runner = restore_runner(trainer, resume, meta)
-        saved = checkpoint.load_meta(resume)
         before = float(saved.get("train_wall_s", 0.0))
+        meta = dict(meta, run_id=saved.get("run_id"))
+        purge_step = int(saved["env_steps"]) + 1
         if saved.get("init_from") is not None:  # a resumed fine-tune keeps the record of where it started
             meta = dict(meta, init_from=saved["init_from"])
     else:
+        meta = dict(meta, run_id=new_run_id())
         runner = trainer.init(jax.random.PRNGKey(meta["seed"]))
         if init_from is not None:
             runner, source = init_from_checkpoint(trainer, runner, init_from, meta)
@@ -216,12 +307,11 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     # a restored state is on the host: placed as the trainer splits it (over every process's devices
     # under jax.distributed, where each process holds the same checkpoint data)
     runner = jax.device_put(runner, trainer.runner_sharding)
-    lead = jax.process_index() == 0  # under jax.distributed, process 0 alone logs
     eval_key = jax.random.fold_in(jax.random.PRNGKey(meta["seed"]), 0x5EED)  # never used by training
     spu = cfg.steps_per_update
     done = int(runner.update)
-    writer = SummaryWriter(os.path.join(out_dir, "tb")) if lead else _NoWriter()
-    jsonl = open(os.path.join(out_dir, "metrics.jsonl") if lead else os.devnull, "a")  # closed in finally
+    writer = SummaryWriter(os.path.join(out_dir, TENSORBOARD), purge_step=purge_step) if lead else _NoWriter()
+    jsonl = open(os.path.join(out_dir, METRICS) if lead else os.devnull, "a")  # closed in finally
     bar = tqdm.tqdm(total=cfg.num_updates * spu, initial=done * spu, unit="step", unit_scale=True,
                     dynamic_ncols=True, disable=not (progress and lead))
     start = time.monotonic()
