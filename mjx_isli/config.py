@@ -260,6 +260,13 @@ SOLVERS = ("newton", "cg")  # the constraint solvers MJX implements (mujoco.mjx 
 JACOBIANS = ("auto", "dense", "sparse")
 
 
+MAX_MAGNITUDE = 1e6  # largest |value| of a float field: a product of six such values stays inside
+# float32's range (3.4e38), in which the env computes; chosen here (every default is below 1e3)
+MAX_INT = 2**31 - 1  # int32, the integer type of the env's arrays
+MAX_EPISODE_LENGTH = 1_000_000  # control steps, 14 h at ctrl_dt 0.05 s; chosen here: far beyond any
+# experiment, and the evaluation's per-chunk loop stays small
+
+
 def _check(cond: bool, field: str, allowed: str, value: Any) -> None:
     if not cond:
         raise ValueError(f"config field {field}={value!r} is invalid: must be {allowed}")
@@ -267,6 +274,38 @@ def _check(cond: bool, field: str, allowed: str, value: Any) -> None:
 
 def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _number(x: Any) -> bool:
+    """A finite real number (not a bool) of magnitude at most MAX_MAGNITUDE."""
+    return _finite(x) and abs(x) <= MAX_MAGNITUDE
+
+
+def _typed(value: Any, kind: str, field: str) -> Any:
+    """``value`` in the form that a field annotated ``kind`` holds (an int for a float becomes a float,
+    a list for a pair a tuple), or ValueError naming ``field``: a string, a bool or a list where a number
+    belongs, a bool where an integer does, and numbers outside the float32-safe range are refused."""
+    base = kind.removesuffix(" | None")
+    if value is None and base != kind:
+        return None
+    if base == "float":
+        _check(_number(value), field, f"a finite number of magnitude <= {MAX_MAGNITUDE:g}", value)
+        return float(value)
+    if base == "int":
+        _check(isinstance(value, int) and not isinstance(value, bool) and abs(value) <= MAX_INT, field,
+               "an integer", value)
+        return value
+    if base == "bool":
+        _check(isinstance(value, bool), field, "true or false", value)
+        return value
+    if base == "str":
+        _check(isinstance(value, str), field, "a string", value)
+        return value
+    if base == "tuple[float, float]":
+        _check(isinstance(value, list | tuple) and len(value) == 2 and all(_number(x) for x in value), field,
+               f"None or a range [lo, hi] of two finite numbers of magnitude <= {MAX_MAGNITUDE:g}", value)
+        return tuple(float(x) for x in value)
+    raise TypeError(f"config field {field} has a type ({kind}) that _typed does not check")
 
 
 def check_temperature(temperature: Any, field: str = "temperature") -> None:
@@ -337,8 +376,9 @@ def validate(cfg: ScenarioConfig) -> None:
            "a number in [0, 1)", cfg.flocking.bump_h)
     bins = cfg.prober.action_bins
     _check(isinstance(bins, int) and bins >= 2, "prober.action_bins", "an integer >= 2", bins)
-    _check(isinstance(cfg.episode.length, int) and cfg.episode.length >= 1, "episode.length",
-           "an integer >= 1", cfg.episode.length)
+    _check(isinstance(cfg.episode.length, int) and 2 <= cfg.episode.length <= MAX_EPISODE_LENGTH,
+           "episode.length", f"an integer in [2, {MAX_EPISODE_LENGTH}] (the paper's statistics read the "
+           "episode's last half)", cfg.episode.length)
     _check(cfg.episode.action_mode in ACTION_MODES, "episode.action_mode", f"one of {ACTION_MODES}",
            cfg.episode.action_mode)
     _validate_mjx(cfg)
@@ -452,12 +492,8 @@ def _build(cls: type, values: Mapping[str, Any], base: Any, path: str) -> Any:
             if not isinstance(v, Mapping):
                 raise ValueError(f"config block '{path + name}' must be a mapping, got {type(v).__name__}")
             kwargs[name] = _build(type(current), v, current, f"{path}{name}.")
-        else:
-            if isinstance(current, float) and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            if isinstance(v, list):  # JSON (checkpoint metadata, --set) has lists; the config keeps tuples
-                v = tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
-            kwargs[name] = v
+        else:  # JSON (checkpoint metadata, --set) has ints for floats and lists for tuples
+            kwargs[name] = _typed(v, fields[name].type, path + name)
     if cls is ScenarioConfig:
         return cls(**kwargs)
     return dataclasses.replace(base, **kwargs)

@@ -74,6 +74,7 @@ import dataclasses
 import json
 import math
 import os
+import zipfile
 from collections.abc import Mapping
 from typing import Any
 
@@ -301,6 +302,9 @@ class NumpyPolicy:
             if a.shape != shape or a.dtype != np.float32:
                 raise ValueError(f"{name}: array {key!r} is {a.dtype}{list(a.shape)}, expected "
                                  f"float32{list(shape)}")
+            if not np.isfinite(a).all():
+                raise ValueError(f"{name}: array {key!r} has non-finite entries (a diverged or damaged "
+                                 "export)")
         self.meta, self.name = meta, name
         self.memory, self.n_layers = bool(net["memory"]), int(net["n_layers"])
         self.embedding, self.pooling = net["embedding"], pool
@@ -346,7 +350,7 @@ class NumpyPolicy:
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as e:  # not an npz archive (np.load's errors for other content)
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # not an npz archive, or cut short
             raise ValueError(f"{path!r} is not an isli policy export (no npz archive: {e})") from None
         return cls(arrays, name=repr(path))
 

@@ -23,6 +23,8 @@ from mjx_isli.env import IsliEnv, make_env
 from mjx_isli.ppo.checkpoint import package_versions
 from mjx_isli.rollout import make_runner, summarise
 
+FIGURES = ("distance_histogram.png", "belief.png")  # what write_results draws, given a belief episode
+
 
 def device_info() -> dict[str, Any]:
     """The first device's platform and kind; the device and process counts (every process's devices under
@@ -95,8 +97,13 @@ def write_results(out: str, summary: dict, result: dict, belief_episode: dict | 
                   ctrl_dt: float) -> None:
     """``summary.json`` and ``episodes.npz`` into ``out``, each atomically, and, given ``belief_episode``
     (a one-episode ``record_belief`` result), the figures ``distance_histogram.png`` and ``belief.png``
-    (``ctrl_dt``: s per step)."""
+    (``ctrl_dt``: s per step); without it, the figures of an earlier evaluation in ``out`` are removed,
+    so that the folder holds one evaluation."""
     os.makedirs(out, exist_ok=True)
+    if belief_episode is None:  # an earlier evaluation's figures would read as this one's
+        for name in FIGURES:
+            if os.path.exists(os.path.join(out, name)):
+                os.remove(os.path.join(out, name))
     write_json(os.path.join(out, "summary.json"), summary)
     atomic_write(os.path.join(out, "episodes.npz"), lambda f: np.savez_compressed(f, **result), binary=True)
     if belief_episode is not None:

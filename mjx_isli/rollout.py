@@ -15,6 +15,7 @@ process calls the runner alike and gets the whole result (``distributed.to_host`
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
 
 import jax
@@ -91,6 +92,33 @@ def _step(env: IsliEnv, prober: Prober, record: bool, c: Carry, _):
     return Carry(state=state, policy=policy, first=jnp.zeros_like(c.first), acc=acc, key=key), out
 
 
+MEMORY_FACTOR = 3  # device memory per byte of the rollout's carry: the carry, the next chunk's step
+# temporaries and the arrays gathered at the end; chosen here (a bound to refuse hopeless runs at once,
+# not a prediction)
+
+
+def available_memory() -> tuple[float, str]:
+    """(bytes, where) that the rollout may use: the devices' memory limit where JAX reports one (GPU),
+    else the host's available physical memory (CPU)."""
+    devices = jax.local_devices()
+    limits = [(d.memory_stats() or {}).get("bytes_limit") for d in devices]
+    if all(limits):
+        return float(sum(limits)), f"{len(devices)} x {devices[0].device_kind}"
+    return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")), "this host"
+
+
+def check_memory(episodes: int, bytes_per_slot: float, slots: int) -> None:
+    """ValueError saying how many episodes fit, where ``slots`` envs of ``bytes_per_slot`` bytes of
+    carry each would need more than the memory available (``available_memory``, MEMORY_FACTOR)."""
+    free, where = available_memory()
+    need = MEMORY_FACTOR * bytes_per_slot * slots
+    if need > free:
+        fit = max(1, int(free / (MEMORY_FACTOR * bytes_per_slot)))
+        raise ValueError(f"--episodes={episodes} needs about {need / 2**30:.3g} GiB, more than the "
+                         f"{free / 2**30:.3g} GiB free on {where}: run at most about {fit} episodes a "
+                         "command, and several commands with different --seed values for more")
+
+
 def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bool = False):
     """Returns ``run(key, n_episodes, progress=None, params=None) -> dict`` of per-episode numpy arrays.
 
@@ -117,6 +145,8 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     def run_steps(c: Carry, steps: int) -> tuple[Carry, jax.Array | None]:
         return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, cc, x), c, None, length=steps)
 
+    if chunk < 1:
+        raise ValueError(f"--chunk={chunk} is invalid: must be an integer >= 1 (control steps)")
     # length // chunk full chunks, then the remainder (one more compile only if there is one)
     segments = [chunk] * (length // chunk) + ([length % chunk] if length % chunk else [])
 
@@ -139,6 +169,11 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             rows = np.minimum(np.arange(padded), n_episodes - 1)
             params = jax.tree_util.tree_map(
                 lambda x: np.asarray(x).reshape((n_episodes,) + np.shape(x)[2:])[rows], params)
+        carry = jax.eval_shape(lambda k: _init(env, prober, k, padded, per_point, params), key)
+        per_slot = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(carry)) / padded
+        if record_belief:
+            per_slot += length * env.n_agents * 4
+        check_memory(n_episodes, per_slot, padded)
         c = init(key, padded, per_point, params)
         beliefs = []
         for steps in segments:

@@ -6,7 +6,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import struct
+import subprocess
+import sys
+import time
 
 import jax
 import numpy as np
@@ -129,3 +133,240 @@ def test_kill_and_resume_logs_every_host_call_once(trainer, full_run, tmp_path):
     assert not [n for n in os.listdir(killed) if n.startswith(checkpoint.TMP_PREFIX)]
     shown = tensorboard_scalars(killed)
     assert set(shown) == set(tensorboard_scalars(full_dir)) and set(shown.values()) == {1}
+
+
+# -- bad input: one line naming the flag, the field or the file, and exit 2 ----------------------------
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+N6 = os.path.join(REPO, "models", "pointmass-n6")
+QUICK = ["--episodes", "2", "--no-progress", "--set", "episode.length=8"]
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["eval", "--policy", "oracle", *QUICK, "--chunk", "-1"], "--chunk"),
+    (["eval", "--policy", "oracle", *QUICK, "--chunk", "0"], "--chunk"),
+    (["eval", "--policy", "oracle", "--episodes", "2", "--set", "episode.length=1"], "episode.length"),
+    (["eval", "--policy", "oracle", "--episodes", "2", "--set", "episode.length=true"], "episode.length"),
+    (["eval", "--policy", "oracle", "--episodes", "2", "--set", "episode.length=100000000000"],
+     "episode.length"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "mjx.robot_mass=1e300"], "mjx.robot_mass"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "swarm.max_accel=1e38"], "swarm.max_accel"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "reward.w_distance=-1e300"], "reward.w_distance"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "flocking.range_ratio=abc"], "flocking.range_ratio"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "flocking.range_ratio=[2]"], "flocking.range_ratio"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "randomise.mass=[0.7]"], "randomise.mass"),
+    (["eval", "--policy", "oracle", *QUICK, "--set", "n_agents=5"], "n_agents"),
+    (["eval", "--policy", "oracle", *QUICK, "--seed", str(10**23)], "--seed"),
+    (["eval", "--policy", "oracle", "--episodes", str(10**11), "--no-progress"], "--episodes"),
+    (["render", "--policy", "oracle", "--steps", "2", "--speed", "inf", "--gif", "--no-progress"], "--speed"),
+    (["train", "--preset", "smoke", "--out", "never-written", "--max-minutes", "nan"], "--max-minutes"),
+])
+def test_a_bad_value_is_one_line_naming_it_and_exit_2(capsys, argv, named):
+    from mjx_isli.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0]
+
+
+def test_an_unusable_out_is_refused_before_any_work(capsys, tmp_path):
+    from mjx_isli.cli import main
+
+    a_file, a_folder = tmp_path / "a_file", tmp_path / "a_folder"
+    a_file.write_text("kept")
+    a_folder.mkdir()
+    for argv in (["eval", "--policy", "oracle", *QUICK, "--out", str(a_file)],
+                 ["sweep", "--policy", "oracle", *QUICK, "--axis", "mass=0.9", "--out", str(a_file)],
+                 ["export", "--checkpoint", N6, "--out", str(a_folder)],
+                 ["bench", "--quick", "--out", str(a_folder)],
+                 ["eval", "--policy", "oracle", *QUICK, "--out", str(a_file / "below")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--out" in err[0] and str(tmp_path) in err[0], argv
+    assert a_file.read_text() == "kept" and os.listdir(a_folder) == []
+
+
+def _damaged(tmp_path, name, damage):
+    """A copy of models/pointmass-n6 with ``damage(folder)`` applied."""
+    folder = tmp_path / name
+    shutil.copytree(N6, folder)
+    damage(folder)
+    return str(folder)
+
+
+def _rewrite_meta(change):
+    def damage(folder):
+        meta = json.loads((folder / "meta.json").read_text())
+        (folder / "meta.json").write_text(json.dumps(change(meta)))
+    return damage
+
+
+def _cut(name):
+    def damage(folder):
+        data = (folder / name).read_bytes()
+        (folder / name).write_bytes(data[:len(data) // 2])
+    return damage
+
+
+@pytest.mark.parametrize("damage, file", [
+    (_cut("params.msgpack"), "params.msgpack"),
+    (lambda f: (f / "meta.json").write_text("{garbage"), "meta.json"),
+    (_rewrite_meta(lambda m: [m]), "meta.json"),
+    (_rewrite_meta(lambda m: {k: v for k, v in m.items() if k != "ppo"}), "meta.json"),
+    (_rewrite_meta(lambda m: {k: v for k, v in m.items() if k != "update"}), "meta.json"),
+    (_rewrite_meta(lambda m: dict(m, n_agents=None)), "meta.json"),
+])
+def test_a_damaged_checkpoint_is_one_line_naming_its_file(capsys, tmp_path, damage, file):
+    from mjx_isli.cli import main
+
+    folder = _damaged(tmp_path, "damaged", damage)
+    assert main(["eval", "--checkpoint", folder, *QUICK]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and os.path.join(folder, file) in err[0]
+
+
+def test_a_cut_short_state_shard_is_refused_naming_it(trainer, full_run, tmp_path):
+    full_dir, _ = full_run
+    run = str(tmp_path / "run")
+    shutil.copytree(full_dir, run)
+    shard = os.path.join(checkpoint.list_checkpoints(run)[-1], "state_000.npz")
+    with open(shard, "rb") as f:
+        data = f.read()
+    with open(shard, "wb") as f:
+        f.write(data[:len(data) // 2])
+    with pytest.raises(ValueError, match="state_000.npz cannot be read"):
+        run_training(trainer, run, _meta(trainer), resume=run, progress=False)
+
+
+def test_a_damaged_export_is_refused_naming_it(tmp_path):
+    from mjx_isli.deploy import NumpyPolicy, export_policy
+
+    path = str(tmp_path / "policy.npz")
+    export_policy(N6, path)
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    cut = str(tmp_path / "cut.npz")
+    with open(path, "rb") as f, open(cut, "wb") as g:
+        g.write(f.read()[:5000])
+    with pytest.raises(ValueError, match="cut.npz"):
+        NumpyPolicy.load(cut)
+    key = next(k for k in arrays if k != "meta")
+    arrays[key] = np.full_like(arrays[key], np.nan)
+    nan = str(tmp_path / "nan.npz")
+    np.savez(nan, **arrays)
+    with pytest.raises(ValueError, match=f"nan.npz.*{key}.*non-finite"):
+        NumpyPolicy.load(nan)
+
+
+def test_a_reused_eval_folder_keeps_no_figure_of_an_earlier_run(tmp_path):
+    from mjx_isli.evaluate import FIGURES, write_results
+
+    for name in FIGURES:
+        (tmp_path / name).write_bytes(b"earlier")
+    write_results(str(tmp_path), {"accuracy": 1.0}, {"identified": np.ones(2, bool)}, None, "t", 0.05)
+    assert sorted(os.listdir(tmp_path)) == ["episodes.npz", "summary.json"]
+
+
+# -- fault injection: SIGKILL at random points of a training run, then resume ---------------------------
+
+KILLS = 3  # kills per test run; each costs a process start (imports, compile) of a few seconds
+LONG = {"network.n_buckets": 16, "total_steps": 8 * 16 * 60, "updates_per_call": 1, "checkpoint_every": 3,
+        "eval_every": 10}  # 60 host calls, a checkpoint every third: most kills fall between two
+TRAIN_CHILD = """
+import sys
+from mjx_isli import xla_cpu
+xla_cpu.configure()
+from mjx_isli.ppo import checkpoint
+from mjx_isli.ppo.config import preset
+from mjx_isli.ppo.cue_env import CueEnv
+from mjx_isli.ppo.runner import run_meta, run_training
+from mjx_isli.ppo.train import make_train
+out, overrides = sys.argv[1], eval(sys.argv[2])
+env = CueEnv(length=6)
+trainer = make_train(env, preset("smoke").with_overrides(overrides), env.spec)
+found = checkpoint.list_checkpoints(out)
+run_training(trainer, out, run_meta(trainer, "cue", None, seed=3), progress=False,
+             resume=out if found else None, overwrite=not found)
+print("finished")
+"""
+
+
+def _lines(path: str) -> int:
+    """Complete lines in the file at ``path`` (0 if none), read while another process may append."""
+    if not os.path.exists(path):
+        return 0
+    with open(path, "rb") as f:
+        return f.read().count(b"\n")
+
+
+def _train_child(out: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", TRAIN_CHILD, out, repr(LONG)], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+
+@pytest.mark.slow
+def test_training_killed_at_random_points_resumes_bit_identically_and_logs_each_call_once(tmp_path):
+    env = CueEnv(length=6)
+    trainer = make_train(env, preset("smoke").with_overrides(LONG), env.spec)
+    full_dir = str(tmp_path / "full")
+    full = run_training(trainer, full_dir, run_meta(trainer, "cue", None, seed=3), progress=False)
+    rng = np.random.default_rng(0)
+    killed_dir, kills = str(tmp_path / "killed"), 0
+    for _ in range(KILLS + 10):  # bounded: a kill that comes after the run finished counts as none
+        child = _train_child(killed_dir)
+        metrics = os.path.join(killed_dir, "metrics.jsonl")
+        try:
+            if kills < KILLS:
+                deadline = time.monotonic() + 120
+                start = _lines(metrics)
+                while child.poll() is None and time.monotonic() < deadline and _lines(metrics) <= start:
+                    time.sleep(0.01)  # until this process has logged a host call of its own
+                time.sleep(rng.uniform(0.0, 1.0))
+                if child.poll() is None:
+                    os.kill(child.pid, signal.SIGKILL)
+                    kills += 1
+            out, _ = child.communicate(timeout=300)
+        finally:
+            if child.poll() is None:
+                child.kill()
+        if child.returncode == 0 and "finished" in out:
+            break
+    assert kills == KILLS and child.returncode == 0
+    resumed = checkpoint.restore_state(killed_dir, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
+    for a, b in zip(jax.tree.leaves(resumed), jax.tree.leaves(full), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert [line["env_steps"] for line in _metrics(killed_dir)] == [128 * k for k in range(1, 61)]
+    # TensorBoard: never twice; a SIGKILL can lose the events still queued in tensorboardX's writer
+    # thread (docs/RELIABILITY.md), so only the replayed kill above checks that none is missing
+    assert set(tensorboard_scalars(killed_dir).values()) == {1}
+    assert not [n for n in os.listdir(killed_dir) if n.startswith(checkpoint.TMP_PREFIX)]
+
+
+class _Payload:
+    """Unpickling this writes the file ``marker``: a stand-in for code that a crafted file would run."""
+
+    def __init__(self, marker: str):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_a_crafted_pickle_in_an_export_or_a_checkpoint_never_runs(trainer, full_run, tmp_path):
+    from mjx_isli.deploy import NumpyPolicy
+
+    marker = str(tmp_path / "ran")
+    crafted = np.array([_Payload(marker)], dtype=object)
+    export = str(tmp_path / "crafted.npz")
+    np.savez(export, meta=crafted)
+    with pytest.raises(ValueError, match="crafted.npz"):
+        NumpyPolicy.load(export)
+    run = str(tmp_path / "run")
+    shutil.copytree(full_run[0], run)
+    shard = os.path.join(checkpoint.list_checkpoints(run)[-1], "state_000.npz")
+    with np.load(shard) as f:
+        arrays = {k: f[k] for k in f.files}
+    np.savez(shard, **dict(arrays, leaf_00000=crafted))
+    with pytest.raises(ValueError, match="state_000.npz cannot be read"):
+        run_training(trainer, run, _meta(trainer), resume=run, progress=False)
+    assert not os.path.exists(marker)

@@ -39,10 +39,17 @@ def main(argv: list[str] | None = None) -> int:
     for line in buf.getvalue().splitlines():
         if not line.startswith(_QUIET_IMPORT_PREFIXES):
             print(line)
+    from mjx_isli.cli.args import check_flags
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        check_flags(args)
         return args.func(args)
     except ValueError as e:
         print(f"isli {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a file that cannot be read or written: its name and the system's reason
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"isli {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from typing import Any
 
@@ -13,6 +15,48 @@ from mjx_isli import distributed
 # jax.distributed.initialize's default heartbeat_timeout_seconds in jax 0.10.2 and 0.11.2 (this project's
 # CPU and GPU versions), for the help text; without --heartbeat-timeout jax's own default applies
 JAX_HEARTBEAT_TIMEOUT_S = 100
+
+
+MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a seed in uint32's range
+
+
+def check_flags(args: argparse.Namespace) -> None:
+    """ValueError naming the flag of a value that no command can use, before any work: --seed outside
+    [0, MAX_SEED], a count below 1 (--episodes, --chunk, --max-batch, --steps), a rate that is not a
+    finite number > 0 (--speed, --fps) or a budget that is not one >= 0 (--max-minutes, --max-seconds)."""
+    seed = getattr(args, "seed", None)
+    if seed is not None and not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"--seed={seed} is invalid: must be an integer in [0, {MAX_SEED}]")
+    for name in ("episodes", "chunk", "max_batch", "steps"):
+        value = getattr(args, name, None)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name.replace('_', '-')}={value} is invalid: must be an integer >= 1")
+    for name, least in (("speed", 0.0), ("fps", 0.0), ("max_minutes", None), ("max_seconds", None)):
+        value = getattr(args, name, None)  # a rate must be > 0; a budget may be 0 (nothing, or one call)
+        if value is not None and not (math.isfinite(value) and (value > least if least is not None
+                                                                 else value >= 0)):
+            bound = "> 0" if least is not None else ">= 0"
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"{flag}={value} is invalid: must be a finite number {bound}")
+
+
+def check_out(path: str | None, kind: str) -> None:
+    """ValueError, before any work, where ``--out`` ``path`` cannot take what a command writes:
+    ``kind`` "folder" (it must not be a file) or "file" (it must not be a folder); and the nearest folder
+    that exists on its way must be writable."""
+    if path is None:
+        return
+    if kind == "folder" and os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"--out {path!r} is a file, not a folder")
+    if kind == "file" and os.path.isdir(path):
+        raise ValueError(f"--out {path!r} is a folder, not a file")
+    parent = os.path.abspath(path if kind == "folder" else os.path.dirname(os.path.abspath(path)))
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise ValueError(f"--out {path!r} cannot be created: {parent!r} is a file")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"--out {path!r} cannot be written: {parent!r} is not writable")
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:
@@ -102,7 +146,7 @@ def add_episode_args(p: argparse.ArgumentParser, episodes: int, episodes_help: s
 def scenario_from_args(args: argparse.Namespace):
     """The scenario of --n, --leader and --set; fills in --n and --backend where they were not given:
     from ``--checkpoint``'s metadata if there is one, else N = 6 on the point-mass backend."""
-    from mjx_isli.config import default_config
+    from mjx_isli.config import from_dict
 
     meta: dict = {}
     checkpoint = getattr(args, "checkpoint", None)
@@ -117,7 +161,7 @@ def scenario_from_args(args: argparse.Namespace):
     overrides = parse_overrides(args.set)
     if args.leader is not None:
         overrides["swarm.leader"] = args.leader
-    return default_config(n_agents=args.n, **overrides)
+    return from_dict({"swarm.n_agents": args.n, **overrides})  # a --set key n_agents is unknown there
 
 
 def prober_from_args(args: argparse.Namespace, env: Any, transfer: bool | None = None):

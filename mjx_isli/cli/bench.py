@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from mjx_isli import bench
-from mjx_isli.cli.args import parse_overrides
+from mjx_isli.cli.args import check_out, parse_overrides
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -26,6 +26,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_out(args.out, "file")
     if args.quick and args.profile not in ("auto", "quick"):
         raise ValueError(f"--quick conflicts with --profile {args.profile}")
     name = "quick" if args.quick else (bench.detect_profile() if args.profile == "auto" else args.profile)

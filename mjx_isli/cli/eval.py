@@ -18,6 +18,7 @@ from mjx_isli.cli.args import (
     add_episode_args,
     add_prober_args,
     add_scenario_args,
+    check_out,
     prober_from_args,
     progress_bar,
     run_record,
@@ -42,6 +43,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     if args.plots and not args.out:
         raise ValueError("--plots needs --out DIR")
+    check_out(args.out, "folder")
     start_distributed(args)  # before any other JAX call
     lead = jax.process_index() == 0
     cfg = scenario_from_args(args)

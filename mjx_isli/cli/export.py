@@ -7,6 +7,7 @@ import os
 from typing import Any
 
 from mjx_isli import deploy
+from mjx_isli.cli.args import check_out
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -21,6 +22,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_out(args.out, "file")
     meta = deploy.export_policy(args.checkpoint, args.out)
     net = meta["network"]
     kind = "S5" if net["memory"] else "feed-forward"

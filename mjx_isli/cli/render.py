@@ -10,6 +10,7 @@ from mjx_isli import render
 from mjx_isli.cli.args import (
     add_prober_args,
     add_scenario_args,
+    check_out,
     prober_from_args,
     progress_bar,
     scenario_from_args,
@@ -51,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     render.check_view(args.size, args.camera)  # before the rollouts, which may take minutes
     shown = render.frame_steps(args.steps or cfg.episode.length, cfg.episode.ctrl_dt, args.fps, args.speed)
     out = Path(args.out).with_suffix(".gif") if args.gif else Path(args.out)
+    check_out(str(out), "file")
     show = not args.no_progress
     backends = ("pointmass", "mjx") if args.side_by_side else (args.backend,)
     trajectories = []

@@ -15,6 +15,7 @@ from mjx_isli.cli.args import (
     add_episode_args,
     add_prober_args,
     add_scenario_args,
+    check_out,
     prober_from_args,
     progress_bar,
     run_record,
@@ -42,6 +43,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     axes = sweep.parse_axes(args.axis)  # before any JAX work: bad input fails at once
+    check_out(args.out, "folder")
     n_points = math.prod(len(v) for v in axes.values())
     _, calls = sweep.plan(n_points, args.episodes, args.max_batch)
     start_distributed(args)

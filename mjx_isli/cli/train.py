@@ -29,7 +29,7 @@ from typing import Any
 import jax
 
 from mjx_isli.cli.args import add_distributed_args, parse_overrides, start_distributed
-from mjx_isli.config import default_config, from_dict
+from mjx_isli.config import from_dict
 from mjx_isli.env import BACKENDS, make_env
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import PRESETS, ppo_from_dict, preset
@@ -109,7 +109,7 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     if args.ff:
         overrides["network.memory"] = False
     ppo = ppo.with_overrides(overrides)
-    scenario = default_config(n_agents=args.n if args.n is not None else 6, **scenario_overrides)
+    scenario = from_dict({"swarm.n_agents": args.n if args.n is not None else 6, **scenario_overrides})
     return scenario, ppo, args.backend or "pointmass", args.seed if args.seed is not None else 0
 
 

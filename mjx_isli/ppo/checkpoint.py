@@ -25,6 +25,7 @@ import os
 import shutil
 import tempfile
 import tomllib
+import zipfile
 from collections.abc import Mapping
 from typing import Any
 
@@ -190,12 +191,31 @@ def resolve_checkpoint(path: str) -> str:
     return found[-1]
 
 
+# what every reader of a checkpoint's meta.json relies on: the field and the types it may have
+META_TYPES: dict[str, tuple[type, ...]] = {"update": (int,), "n_agents": (int,), "backend": (str,),
+                                           "seed": (int,), "ppo": (dict,), "scenario": (dict, type(None))}
+
+
 def load_meta(path: str) -> dict[str, Any]:
-    """The metadata of the checkpoint at ``path`` (a checkpoint folder or a run folder: its newest)."""
-    with open(os.path.join(resolve_checkpoint(path), "meta.json")) as f:
-        meta = json.load(f)
+    """The metadata of the checkpoint at ``path`` (a checkpoint folder or a run folder: its newest);
+    ValueError naming the file where it is not JSON, not an object, of another format, or lacks a field
+    of ``META_TYPES`` or holds one of another type."""
+    file = os.path.join(resolve_checkpoint(path), "meta.json")
+    try:
+        with open(file) as f:
+            meta = json.load(f)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{file} is not a checkpoint's metadata (not JSON: {e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{file} is not a checkpoint's metadata (JSON {type(meta).__name__}, not an object)")
     if meta.get("format") != FORMAT:
         raise ValueError(f"checkpoint {path!r} has format={meta.get('format')!r}, this code reads {FORMAT}")
+    for key, types in META_TYPES.items():
+        value = meta.get(key)
+        if key not in meta or not isinstance(value, types) or isinstance(value, bool):
+            want = " or ".join("null" if t is type(None) else t.__name__ for t in types)
+            got = f"is {value!r}" if key in meta else "is missing"
+            raise ValueError(f"{file}: field {key!r} {got}, expected {want}")
     return meta
 
 
@@ -248,8 +268,12 @@ def restore_state(path: str, target: Any) -> Any:
     data: dict[str, np.ndarray] = {}
     for name in sorted(os.listdir(path)):
         if name.startswith("state_") and name.endswith(".npz"):
-            with np.load(os.path.join(path, name)) as shard:
-                data.update({k: shard[k] for k in shard.files})
+            file = os.path.join(path, name)
+            try:
+                with np.load(file, allow_pickle=False) as shard:
+                    data.update({k: shard[k] for k in shard.files})
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # cut short or not an npz
+                raise ValueError(f"{file} cannot be read ({type(e).__name__}: {e})") from None
     if len(data) != len(flat):
         raise ValueError(f"checkpoint {path!r} holds {len(data)} arrays, this run's state has "
                          f"{len(flat)}: it was made by a different configuration")
@@ -272,9 +296,13 @@ def restore_state(path: str, target: Any) -> Any:
 
 def restore_params(path: str, target: Any) -> Any:
     """The network parameters saved at ``path``, in the structure of ``target`` (a params pytree)."""
-    path = resolve_checkpoint(path)
-    with open(os.path.join(path, "params.msgpack"), "rb") as f:
-        raw = serialization.msgpack_restore(f.read())
+    file = os.path.join(resolve_checkpoint(path), "params.msgpack")
+    with open(file, "rb") as f:
+        blob = f.read()
+    try:
+        raw = serialization.msgpack_restore(blob)
+    except Exception as e:  # msgpack's errors for cut-short or foreign bytes share no base class
+        raise ValueError(f"{file} cannot be read ({type(e).__name__}: {e})") from None
     expected = serialization.to_state_dict(target)
     _check_tree(raw, expected, "params")
     return serialization.from_state_dict(target, raw)

@@ -147,6 +147,9 @@ class _NoWriter:
     def add_scalar(self, *args: Any) -> None:
         pass
 
+    def flush(self) -> None:
+        pass
+
     def close(self) -> None:
         pass
 
@@ -323,6 +326,8 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     code = code_identity()
 
     def save() -> None:
+        writer.flush()  # TensorBoard's buffered events up to this checkpoint reach the disk first: a kill
+        # after it then loses no event that a resume from it would not write again
         checkpoint.save_checkpoint(out_dir, runner, runner.train.params,
                                    dict(meta, update=done, env_steps=done * spu,
                                         train_wall_s=before + time.monotonic() - start,
@@ -352,6 +357,9 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
             last_call = time.monotonic() - t0
             _log(writer, "train", metrics, done * spu, spu)
             done, call = int(runner.update), call + 1
+            # the run's host calls so far, over every invocation: evaluations and checkpoints fall on the
+            # same calls whether or not the run was stopped and resumed in between
+            run_call = -(-done // cfg.updates_per_call)
             if call == 1:
                 first_call_end = time.monotonic()
             writer.add_scalar("perf/steps_per_second", len(metrics["loss"]) * spu / last_call, done * spu)
@@ -359,7 +367,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
             if finished.any():
                 postfix["return"] = f"{metrics['episode_return'][finished][-1]:.3g}"
                 postfix["acc"] = f"{metrics['accuracy'][finished][-1]:.3f}"
-            if call % cfg.eval_every == 0 or done == cfg.num_updates:
+            if run_call % cfg.eval_every == 0 or done == cfg.num_updates:
                 ev = jax.device_get(trainer.evaluate(runner.train.params, jax.random.fold_in(eval_key, done)))
                 for name, v in ev.items():
                     writer.add_scalar(f"eval/{name.removeprefix('eval_')}", float(v), done * spu)
@@ -377,13 +385,13 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                 line["episodes"] = int(w.sum())  # how many whole episodes those two are means of
             if physics:  # domain randomisation: the range and mean of what the envs' episodes drew
                 line["physics"] = physics
-            if "eval_acc" in postfix and (call % cfg.eval_every == 0 or done == cfg.num_updates):
+            if "eval_acc" in postfix and (run_call % cfg.eval_every == 0 or done == cfg.num_updates):
                 line.update({f"eval_{k.removeprefix('eval_')}": float(v) for k, v in ev.items()})
             jsonl.write(json.dumps(line) + "\n")
             jsonl.flush()
             bar.set_postfix(postfix, refresh=False)
             bar.update(len(metrics["loss"]) * spu)
-            if call % cfg.checkpoint_every == 0:
+            if run_call % cfg.checkpoint_every == 0:
                 save()
         save()
     finally:
