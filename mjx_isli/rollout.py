@@ -169,7 +169,7 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             rows = np.minimum(np.arange(padded), n_episodes - 1)
             params = jax.tree_util.tree_map(
                 lambda x: np.asarray(x).reshape((n_episodes,) + np.shape(x)[2:])[rows], params)
-        carry = jax.eval_shape(lambda k: _init(env, prober, k, padded, per_point, params), key)
+        carry = init.eval_shape(key, padded, per_point, params)  # its trace serves the call below
         per_slot = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(carry)) / padded
         if record_belief:
             per_slot += length * env.n_agents * 4

@@ -22,21 +22,20 @@ MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a seed in uint32's range
 
 def check_flags(args: argparse.Namespace) -> None:
     """ValueError naming the flag of a value that no command can use, before any work: --seed outside
-    [0, MAX_SEED], a count below 1 (--episodes, --chunk, --max-batch, --steps), a rate that is not a
+    [0, MAX_SEED], a count below 1 (--episodes, --max-batch, --steps), a rate that is not a
     finite number > 0 (--speed, --fps) or a budget that is not one >= 0 (--max-minutes, --max-seconds)."""
     seed = getattr(args, "seed", None)
     if seed is not None and not 0 <= seed <= MAX_SEED:
         raise ValueError(f"--seed={seed} is invalid: must be an integer in [0, {MAX_SEED}]")
-    for name in ("episodes", "chunk", "max_batch", "steps"):
+    for name in ("episodes", "max_batch", "steps"):  # --chunk: rollout.make_runner checks it
         value = getattr(args, name, None)
         if value is not None and value < 1:
             raise ValueError(f"--{name.replace('_', '-')}={value} is invalid: must be an integer >= 1")
-    for name, least in (("speed", 0.0), ("fps", 0.0), ("max_minutes", None), ("max_seconds", None)):
-        value = getattr(args, name, None)  # a rate must be > 0; a budget may be 0 (nothing, or one call)
-        if value is not None and not (math.isfinite(value) and (value > least if least is not None
-                                                                 else value >= 0)):
-            bound = "> 0" if least is not None else ">= 0"
-            flag = "--" + name.replace("_", "-")
+    for name in ("speed", "fps", "max_minutes", "max_seconds"):
+        value = getattr(args, name, None)
+        rate = name in ("speed", "fps")  # a rate must be > 0; a budget may be 0 (nothing, or one call)
+        if value is not None and not (math.isfinite(value) and (value > 0 if rate else value >= 0)):
+            flag, bound = "--" + name.replace("_", "-"), "> 0" if rate else ">= 0"
             raise ValueError(f"{flag}={value} is invalid: must be a finite number {bound}")
 
 
