@@ -466,9 +466,11 @@ def sweep_pairs(swept: list[tuple[str, dict]]) -> list[str]:
     """Two probers swept over the same grid on the same episodes (the same axes, episodes a point, seed,
     N, leader and device kind: the same starts, leaders and per-robot draws): per point, the episodes
     only one of them identifies, and the exact McNemar test, from the sweeps' sweep.npz (``swept``:
-    ``provenance.committed_sweeps``)."""
+    ``provenance.committed_sweeps``; a sweep filed without one is left out)."""
     groups: dict[str, list[tuple[dict, str]]] = {}
     for path, s in swept:
+        if not os.path.exists(os.path.join(os.path.dirname(path), "sweep.npz")):
+            continue  # filed without its per-episode arrays (a GPU command returns at most 8 files)
         key = json.dumps([s["axes"], s["episodes_per_point"], s["seed"], s["n_agents"], s["leader"],
                           backend_label(s), device_kind(s)])
         groups.setdefault(key, []).append((s, path))

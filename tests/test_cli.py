@@ -59,6 +59,23 @@ def test_swarm_size_and_backend_default_to_the_checkpoints():
                                               leader=None, set=None))
 
 
+def test_robot_model_defaults_to_the_checkpoints_on_its_backend():
+    import argparse
+
+    from mjx_isli.cli.args import scenario_from_args
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    wheels, planar = (os.path.join(root, "models", m) for m in ("mjx-wheels-n6", "mjx-n6"))
+
+    def robot(checkpoint, backend=None, set=None):
+        args = argparse.Namespace(checkpoint=checkpoint, n=None, backend=backend, leader=None, set=set)
+        return scenario_from_args(args).mjx.robot
+
+    assert robot(wheels) == "wheels" and robot(planar) == "planar"
+    assert robot(wheels, set=["mjx.robot=planar"]) == "planar"  # --set wins
+    assert robot(N6, backend="mjx") == "planar"  # a point-mass prober's transfer: the scenario's default
+
+
 def test_checkpoint_env_is_the_checkpoints_own():
     """evaluate.checkpoint_env, the env the eval/ scripts run a checkpoint in: its scenario and backend."""
     import os

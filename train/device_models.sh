@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Fit a GPU call's working tree into the device tool's 64 MiB carry: every tracked file travels, and
-# models/ (nine probers, 39 MB) plus the carried wheels (28 MB after train/pack_wheels.py) pass it. Before
+# models/ (ten probers, 43 MB) plus the carried wheels (28 MB after train/pack_wheels.py) pass it. Before
 # the call, leave in models/ only the probers that the command reads; after it, bring the others back.
 #
 #   train/device_models.sh keep pointmass-n6 [NAME ...]   # the other models/ folders leave the working tree

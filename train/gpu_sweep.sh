@@ -35,7 +35,9 @@
 # (10,000 episodes, random leader; OUT_DIR/transfer_mjx.json). STEPS (default 500 M) caps each run;
 # TRAIN_ARGS adds flags to every fresh `isli train` (e.g. TRAIN_ARGS="--ppo update_epochs=2"; for a run
 # with an INIT, "--ppo lr_warmup_updates=32", which kept the fresh optimiser from undoing the source at
-# first on a CPU: docs/PPO.md, "A warm-up for fine-tunes"). RESUME=1
+# first on a CPU: docs/PPO.md, "A warm-up for fine-tunes"); EVAL_ARGS adds flags to every evaluation
+# (a run on the wheels robot, TRAIN_ARGS="--set mjx.robot=wheels ...", is evaluated on it with
+# EVAL_ARGS="--set mjx.robot=wheels": docs/MECANUM.md). RESUME=1
 # continues the run folder INIT (made with the same STEPS; a shipped model holds no optimiser or env
 # state) with its stored configs, e.g. an earlier command's /tmp/run_<tag> on a machine still warm:
 # one schedule over several commands, and metrics.jsonl holds every part. An MJX run is
@@ -65,7 +67,8 @@ pack() { tar -cf "$out/.run_$tag.tar" -C "$keep" . && mv "$out/.run_$tag.tar" "$
 evaluate() {
   local ckpt=$1 backend=$2 dest=$3
   shift 3
-  python3 -m mjx_isli.cli eval --checkpoint "$ckpt" --backend "$backend" --episodes "$episodes" "$@" \
+  # shellcheck disable=SC2086
+  python3 -m mjx_isli.cli eval --checkpoint "$ckpt" --backend "$backend" --episodes "$episodes" "$@" ${EVAL_ARGS:-} \
     --no-progress --out "$dest" > /dev/null
 }
 # SPEC -> n, seed, kind, from, spec_minutes and the run's tag

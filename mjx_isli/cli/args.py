@@ -143,13 +143,15 @@ def add_episode_args(p: argparse.ArgumentParser, episodes: int, episodes_help: s
 
 
 def scenario_from_args(args: argparse.Namespace):
-    """The scenario of --n, --leader and --set; fills in --n and --backend where they were not given:
-    from ``--checkpoint``'s metadata if there is one, else N = 6 on the point-mass backend."""
+    """The scenario of --n, --leader and --set; fills in --n, --backend and the MJX robot model where
+    they were not given: from ``--checkpoint``'s metadata if there is one (the robot model only when the
+    backend is the checkpoint's: a prober trained on the wheels robot is evaluated on it), else N = 6 on
+    the point-mass backend."""
     from mjx_isli.config import from_dict
 
     meta: dict = {}
     checkpoint = getattr(args, "checkpoint", None)
-    if checkpoint is not None and (args.n is None or args.backend is None):
+    if checkpoint is not None:
         from mjx_isli.ppo.checkpoint import load_meta, require_checkpoint
 
         meta = load_meta(require_checkpoint(checkpoint))
@@ -160,6 +162,9 @@ def scenario_from_args(args: argparse.Namespace):
     overrides = parse_overrides(args.set)
     if args.leader is not None:
         overrides["swarm.leader"] = args.leader
+    robot = meta.get("scenario", {}).get("mjx", {}).get("robot")
+    if robot is not None and args.backend == meta.get("backend") and "mjx.robot" not in overrides:
+        overrides["mjx.robot"] = robot
     return from_dict({"swarm.n_agents": args.n, **overrides})  # a --set key n_agents is unknown there
 
 
