@@ -9,8 +9,7 @@ Stages, each a top-level pure function with its own test:
                                     so that each env's sequence stays whole (the S5 scan needs it);
   ``update_step``                   rollout + GAE + ``update_epochs`` epochs = one PPO update.
 ``make_train(env, cfg, spec)`` binds them to an env and a config: ``Trainer.run(runner, k)`` scans k
-updates in one jitted call (the host logs and checkpoints between calls); ``Trainer.train(key)`` is the
-whole run as one pure function (purejaxrl style; vmappable over keys).
+updates in one jitted call (the host logs and checkpoints between calls).
 
 Devices: ``Trainer.init`` and ``Trainer.run`` split the env axis of the rollout state over every device
 (a 1-D mesh over ``jax.devices()``, so every GPU of the host, or of all hosts under
@@ -226,7 +225,7 @@ class Trainer:
     """PPO bound to one batched env (TrainingWrapper API), its EnvSpec and a PPOConfig.
 
     ``init(key) -> RunnerState``; ``run(runner, k) -> (runner, metrics (k,))``, k updates in one jitted
-    scan; ``evaluate(params, key) -> dict``, greedy; ``train(key)``, the whole run, pure.
+    scan; ``evaluate(params, key) -> dict``, greedy.
     ``mesh`` is the 1-D device mesh whose axis ``ENV_AXIS`` the env batch is split over (module docstring);
     ``cfg.num_envs`` must be divisible by the device count.
     """
@@ -277,10 +276,6 @@ class Trainer:
         sharding = self._split if self.cfg.eval_envs % self.mesh.size == 0 else None
         return evaluate(self.env, self.network, params, key, self.cfg.eval_envs, self.spec.episode_length,
                         sharding=sharding)
-
-    def train(self, key: jax.Array) -> tuple[RunnerState, dict]:
-        """The whole run, ``cfg.num_updates`` updates, as one pure function (jit/vmap it)."""
-        return self._run(self._init(key), self.cfg.num_updates)
 
 
 def make_train(env: Any, cfg: PPOConfig, spec: EnvSpec) -> Trainer:
