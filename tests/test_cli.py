@@ -118,3 +118,23 @@ def test_eval_runs_on_the_wheels_robot(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["backend"] == "mjx" and summary["overrides"] == ["mjx.robot=wheels", "episode.length=16"]
     assert summary["episodes"] == 2
+
+
+def test_eval_prints_a_short_summary_and_json_with_the_flag(tmp_path, capsys):
+    """isli eval: a few lines with the accuracy and where summary.json went; --json: the summary as JSON."""
+    from mjx_isli.cli.eval import human_summary
+
+    argv = ["eval", "--policy", "oracle", "--episodes", "4", "--set", "episode.length=64", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    lo, hi = summary["accuracy_ci95"]
+    assert len(lines) == 3 and lines[0].startswith("oracle on pointmass, N=6, 4 episodes: ")
+    assert f"accuracy {summary['accuracy']:.3f} [95% CI {lo:.3f}, {hi:.3f}]" in lines[0]
+    assert lines[-1] == f"wrote {tmp_path / 'summary.json'}"
+    assert main([*argv, "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["accuracy"] == summary["accuracy"] and printed["episodes"] == 4
+    wheels = dict(summary, backend="mjx", robot="wheels", time_to_identification_s=2.5)
+    assert human_summary(wheels, None).splitlines()[0].startswith("oracle on mjx (wheels robot), N=6")
+    assert "time to identification 2.50 s" in human_summary(wheels, None)

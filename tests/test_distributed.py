@@ -105,8 +105,9 @@ def _params(path: str) -> dict:
         return serialization.msgpack_restore(f.read())
 
 
-# 6 episodes, padded to 8 over the 4 devices of either run; 160 steps: the oracle identifies 5 of 6
-EVAL = ["--policy", "oracle", "--episodes", "6", "--set", "episode.length=160", "--plots"]
+# 6 episodes, padded to 8 over the 4 devices of either run; 160 steps: the oracle identifies 5 of 6;
+# --json: the printed summary is compared with summary.json
+EVAL = ["--policy", "oracle", "--episodes", "6", "--set", "episode.length=160", "--plots", "--json"]
 EVAL_FILES = ["belief.png", "distance_histogram.png", "episodes.npz", "summary.json"]
 
 

@@ -1,5 +1,8 @@
 """``isli eval``: a trained checkpoint or a baseline prober by name over many episodes (evaluate.py).
 
+It prints a short summary (accuracy with its 95% interval, return, time to identification, and where
+``--out`` put summary.json), or with ``--json`` the summary's JSON (less the package versions).
+
 ``--distributed`` (one process per host): the episodes are split over every process's devices and the
 results gathered to each; process 0 alone shows the progress bar, writes ``--out`` and prints, and no
 process returns before process 0 has written.
@@ -9,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from typing import Any
 
 import jax
@@ -36,6 +40,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     add_prober_args(p)
     add_episode_args(p, 10_000, None, "directory for summary.json, episodes.npz and plots")
     p.add_argument("--plots", action="store_true", help="also write the evaluation figures (PNG) to --out")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.set_defaults(func=run)
     return p
 
@@ -60,7 +65,31 @@ def run(args: argparse.Namespace) -> int:
         if args.out:
             write_results(args.out, summary, result, one, f"{prober.name}, {env.backend}, N={env.n_agents}",
                           cfg.episode.ctrl_dt)
-        print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
+        if args.json:
+            print(json.dumps({k: v for k, v in summary.items() if k != "versions"}, indent=2))
+        else:
+            print(human_summary(summary, args.out))
     if jax.process_count() > 1:  # no process returns before process 0 has written
         multihost_utils.sync_global_devices("isli eval: results written")
     return 0
+
+
+def human_summary(summary: dict[str, Any], out: str | None) -> str:
+    """Two or three lines for a person: what ran, accuracy [95% interval], mean return, mean time to
+    identification, and where summary.json went (``out``, the --out folder, if any)."""
+    where = summary["backend"] + (f" ({summary['robot']} robot)" if summary.get("robot") else "")
+    how = [f"N={summary['n_agents']}", f"{summary['episodes']} episodes"]
+    if summary["leader"] is not None:
+        how.append(f"leader {summary['leader']}")
+    if summary.get("sample"):
+        how.append(f"sampled at temperature {summary['temperature']:g}")
+    lo, hi = summary["accuracy_ci95"]
+    tti = summary["time_to_identification_s"]
+    lines = [f"{summary['prober']} on {where}, {', '.join(how)}: "
+             f"accuracy {summary['accuracy']:.3f} [95% CI {lo:.3f}, {hi:.3f}]",
+             f"mean return {summary['return_mean']:.1f}, "
+             + (f"mean time to identification {tti:.2f} s (identified episodes)" if tti is not None
+                else "no episode identified")]
+    if out:
+        lines.append(f"wrote {os.path.join(out, 'summary.json')}")
+    return "\n".join(lines)
