@@ -532,6 +532,33 @@ def sweeps() -> list[str]:
             "two sweeps can differ by an episode or so.", "", *out, *sweep_pairs(swept)]
 
 
+def brax_comparison() -> list[str]:
+    """Stock brax PPO beside the project's trainer (examples/brax_ppo.py's comparison.json files, under
+    eval/results/brax_ppo*/): one table per run, a row per trainer."""
+    out = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "brax_ppo*", "comparison.json"))):
+        with open(path) as f:
+            c = json.load(f)
+        folder = os.path.relpath(path, os.path.join(ROOT, "eval"))
+        out += [f"### N = {c['n_agents']}, {c['steps']:,} env steps each, {c['episodes']:,} episodes "
+                f"({device_kind(c)})", "", f"`{' '.join(c['argv'])}` ({folder})", "",
+                "| trainer | env steps | training wall time | env steps/s (last) | accuracy [95% CI] "
+                "| return | time to identification |", "|" + " --- |" * 7]
+        for r in c["rows"]:
+            rate = "-" if r["steps_per_second"] is None else f"{r['steps_per_second']:,.0f}"
+            tti = r["time_to_identification_s"]
+            out.append(f"| {r['trainer']} | {r['env_steps']:,} | {r['wall_s']:.0f} s | {rate} | {_acc_ci(r)} "
+                       f"| {r['return_mean']:.0f} | {'-' if tti is None else f'{tti:.1f} s'} |")
+        out.append("")
+    if not out:
+        return []
+    return ["## Stock brax PPO beside the project's trainer", "",
+            "`brax.training.agents.ppo.train`, unmodified (an MLP tanh-Gaussian policy, continuous "
+            "actions), and `isli train` (the S5 prober, discrete actions) for the same env steps on the "
+            "same machine in one run, both evaluated greedy on the same episodes (seed 0). Wall time "
+            "includes compilation; env steps/s is each trainer's own last reading.", "", *out]
+
+
 def main() -> None:
     oracle = _oracle_returns()
     rows = []
@@ -574,7 +601,7 @@ def main() -> None:
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
     lines += ["", *targets(oracle), *temperatures(), *return_terms(), *misses(), *memory(), *pooling(),
-              *sweeps()]
+              *sweeps(), *brax_comparison()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print(f"wrote eval/RESULTS.md: {len(rows)} rows in the main table, {len(lines)} lines")
 

@@ -256,6 +256,7 @@ class ScenarioConfig:
 ACTION_MODES = ("discrete", "continuous")
 ACTUATION_MODES = ("force", "velocity")
 ROBOT_MODELS = ("planar", "wheels")
+POOLINGS = ("flatten", "attention")  # network.pooling: the paper's flattening, or attention (pooling.py)
 SOLVERS = ("newton", "cg")  # the constraint solvers MJX implements (mujoco.mjx types.SolverType)
 JACOBIANS = ("auto", "dense", "sparse")
 

@@ -8,12 +8,12 @@ nothing else but the package's standard-library-only atomic.py and config.py) ru
     isli export --checkpoint models/pointmass-n6 --out policy.npz     # where JAX is installed
     policy = NumpyPolicy.load("policy.npz")                         # on the robot
     carry = policy.reset()
-    carry, action = policy.step(carry, obs, first=True)   # obs (N + 1, 2), observations.observe's layout
+    carry, action = policy.step(carry, obs, first=True)   # obs (N + 1, 2), or the env's flat state.obs
     carry, action = policy.step(carry, obs, False, rng=np.random.default_rng(0))  # sampled, as trained
     velocity = policy.velocity_command(velocity, action)  # or policy.accel(action), m/s^2
 
-``step`` is unbatched (one robot runs one policy): obs (N + 1, 2), a bool ``first``, the carry a tuple of
-``n_layers`` complex64 (P/2,) states (S5) or () (feed-forward). It computes what ``ActorCritic.step``
+``step`` is unbatched (one robot runs one policy): obs (N + 1, 2) or flat, a bool ``first``, the carry a
+tuple of ``n_layers`` complex64 (P/2,) states (S5) or () (feed-forward). It computes what ``ActorCritic.step``
 followed by ``Categorical.mode`` / ``DiagGaussian.mode`` and ``to_env_action`` compute for one env (the
 greedy ``NetworkProber``; given a numpy ``rng``, a discrete export samples its heads instead, as
 ``isli eval --sample`` / ``--temperature`` do), in float32: bucketing and look-up-table embedding
@@ -81,7 +81,7 @@ from typing import Any
 import numpy as np
 
 from mjx_isli.atomic import atomic_write
-from mjx_isli.config import check_temperature
+from mjx_isli.config import POOLINGS, check_temperature
 
 EXPORT_KIND = "isli-numpy-policy"
 EXPORT_FORMAT = 1  # bump when the file layout changes
@@ -91,7 +91,6 @@ META_FIELDS = ("kind", "format", "n_agents", "obs_low", "obs_high", "action_mode
                "accel_bins", "max_accel", "prober_max_speed", "ctrl_dt", "network", "source")
 NETWORK_FIELDS = ("memory", "embedding", "n_buckets", "embed_dim", "d_model", "ssm_size", "n_layers",
                   "actor_hidden")  # network.pooling is optional: exports made before it existed flatten
-POOLINGS = ("flatten", "attention")  # as networks.pooling.POOLINGS (not imported: that module needs JAX)
 ATTENTION_FIELDS = ("token_dim", "n_queries", "n_heads")  # required where network.pooling is "attention"
 
 
@@ -423,16 +422,19 @@ class NumpyPolicy:
 
     def step(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
              temperature: float = 1.0) -> tuple[tuple, np.ndarray]:
-        """One step: obs (N + 1, 2) (cast to float32; N = ``n_agents`` for a flattened policy, any N >= 1
-        for an attention-pooled one), ``first`` true on an episode's first observation (the carry is
-        zeroed before the step) -> (carry, action): (2,) int32 bin indices in discrete mode, (2,) float32
-        in [-1, 1] in continuous mode, what ``env.step`` takes.
+        """One step: obs (N + 1, 2), or the env's flat (2 (N + 1),) (``state.obs``), cast to float32;
+        N = ``n_agents`` for a flattened policy, any N >= 1 for an attention-pooled one; ``first`` true
+        on an episode's first observation (the carry is zeroed before the step) -> (carry, action): (2,)
+        int32 bin indices in discrete mode, (2,) float32 in [-1, 1] in continuous mode, what ``env.step``
+        takes.
 
         Greedy (the argmax of each head) unless ``rng`` is given: then each head of a discrete export is
         sampled from softmax(logits / ``temperature``) (Gumbel-max), as ``isli eval --temperature`` does
         (``--sample`` at 1, the policy as PPO trained it); a continuous export holds no standard
         deviation to sample with, so it refuses an ``rng``."""
         obs = np.asarray(obs, np.float32)
+        if obs.ndim == 1 and obs.size % 2 == 0:  # the env's flat layout: its rows
+            obs = obs.reshape(-1, 2)
         self._check(carry, obs, first)
         if rng is not None:
             if self.action_mode != "discrete":

@@ -148,7 +148,8 @@ class IsliEnv(Env):
         done = (t >= cfg.episode.length).astype(jnp.float32)
         es = es.replace(physics=physics, positions=pos, velocities=vel, pi_integral=integral, counts=counts,
                         prev_accel=a_prober, step=t)
-        metrics = {f"r_{k}": v for k, v in terms.items()}
+        # the incoming metrics carried on: a wrapper's own entries (brax's EpisodeWrapper adds "reward")
+        metrics = dict(state.metrics, **{f"r_{k}": v for k, v in terms.items()})
         metrics.update(identified=prober.identified(counts, es.leader).astype(jnp.float32),
                        prober_leader_distance=jnp.linalg.norm(pos[n] - pos[es.leader]),
                        leader_goal_distance=jnp.linalg.norm(es.goal - pos[es.leader]))

@@ -6,10 +6,10 @@ axis), which it re-initialises where ``first`` is true (the observation is the f
     carry = prober.init_carry(batch_size)
     carry, action = prober.act(carry, obs, first, env_state, key)
 
-``obs`` (B, N + 1, 2) float32 is the env observation; ``first`` (B,) bool; ``env_state`` is the batched
-``EnvState``, read only by privileged probers (``prober.privileged`` True: the oracle), never by the
-others; ``action`` is what ``env.step`` takes: (B, 2) int32 bin indices in discrete mode, (B, 2) float32
-in [-1, 1] (times the max acceleration) in continuous mode.
+``obs`` (B, 2 (N + 1)) float32 is the env observation (observations.py); ``first`` (B,) bool;
+``env_state`` is the batched ``EnvState``, read only by privileged probers (``prober.privileged`` True:
+the oracle), never by the others; ``action`` is what ``env.step`` takes: (B, 2) int32 bin indices in
+discrete mode, (B, 2) float32 in [-1, 1] (times the max acceleration) in continuous mode.
 """
 
 from __future__ import annotations

@@ -66,7 +66,7 @@ class Pool:
     """
 
     pipeline_state: Any  # EnvState of reset_with_params(rng, params) of the env's rng and params
-    obs: jax.Array  # (B, N + 1, 2) float32, its first observation
+    obs: jax.Array  # (B, 2 (N + 1)) float32, its first observation
     used: jax.Array  # (B,) bool, taken by an episode that started since the last refresh (or stale)
     refreshes: jax.Array  # (B,) int32, equal in every slot: batched refreshes in step since reset
     fallbacks: jax.Array  # (B,) int32, equal in every slot: those forced by an env ending on a used one

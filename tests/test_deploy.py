@@ -134,7 +134,7 @@ def _matches_jax(network, params, policy: NumpyPolicy, steps: int = 20, resets=(
     for t in range(steps):
         obs = (rng.uniform(-1.1, 1.1, high.shape) * high).astype(np.float32)
         first = t in resets
-        carry_j, a_j = fn(params, carry_j, jnp.asarray(obs[None]), jnp.array([first]))
+        carry_j, a_j = fn(params, carry_j, jnp.asarray(obs.reshape(1, -1)), jnp.array([first]))  # flat
         carry_n, a_n = policy.step(carry_n, obs, first)
         a_j = np.asarray(a_j)[0]
         assert a_n.dtype == a_j.dtype and a_n.shape == (2,)
@@ -144,7 +144,8 @@ def _matches_jax(network, params, policy: NumpyPolicy, steps: int = 20, resets=(
             np.testing.assert_allclose(a_n, a_j, atol=1e-5)
         for cj, cn in zip(carry_j, carry_n, strict=True):
             np.testing.assert_allclose(cn, np.asarray(cj)[0], atol=1e-4)
-        np.testing.assert_allclose(policy._features(obs), np.asarray(features(params, obs)), atol=1e-5)
+        np.testing.assert_allclose(policy._features(obs), np.asarray(features(params, obs.reshape(-1))),
+                                   atol=1e-5)
 
 
 @pytest.mark.parametrize("mode, embedding", [("continuous", "coordinate"), ("discrete", "grid")])
@@ -313,7 +314,7 @@ def test_bad_observation_names_the_field(exported, obs_shape):
         policy.step(policy.reset(), np.zeros(obs_shape), True)
 
 
-@pytest.mark.parametrize("obs_shape", [(1, 2), (0, 2), (7, 3), (1, 7, 2), (14,)])
+@pytest.mark.parametrize("obs_shape", [(1, 2), (0, 2), (7, 3), (1, 7, 2), (13,), (2,)])
 def test_attention_pooled_policy_refuses_bad_observations(pooled, obs_shape):
     policy = NumpyPolicy(pooled[2])
     with pytest.raises(ValueError, match=r"obs has shape .*any N >= 1 .*attention-pooled"):

@@ -3,6 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_isli import observations
 from mjx_isli.config import default_config
 from mjx_isli.env import IsliEnv, make_env
 from mjx_isli.generator import corner_points
@@ -28,16 +29,23 @@ def test_is_a_brax_env_with_declared_sizes(env):
 
     assert isinstance(env, Env) and isinstance(env, IsliEnv)
     s = env.reset(jax.random.PRNGKey(0))
-    assert s.obs.shape == (7, 2) and env.observation_size == 14 and env.action_size == 2
+    assert s.obs.shape == (env.observation_size,) == (14,) and env.action_size == 2
     assert env.obs_low.shape == (7, 2) and np.all(env.obs_low < env.obs_high)
 
 
 def test_observation_is_relative_positions_and_prober_position(env):
     s = env.reset(jax.random.PRNGKey(1))
-    pos = s.pipeline_state.positions
-    np.testing.assert_allclose(s.obs[:6], pos[:6] - pos[6], atol=1e-6)
-    np.testing.assert_allclose(s.obs[6], pos[6], atol=1e-6)
-    assert np.all(s.obs >= env.obs_low) and np.all(s.obs <= env.obs_high)
+    pos, obs = s.pipeline_state.positions, observations.rows(s.obs)
+    np.testing.assert_allclose(obs[:6], pos[:6] - pos[6], atol=1e-6)
+    np.testing.assert_allclose(obs[6], pos[6], atol=1e-6)
+    np.testing.assert_allclose(s.obs, obs.reshape(-1))  # flat: x_1, y_1, ..., x_p, y_p
+    assert np.all(obs >= env.obs_low) and np.all(obs <= env.obs_high)
+
+
+@pytest.mark.parametrize("size", [13, 2])
+def test_rows_refuses_a_vector_that_is_not_pairs_of_at_least_two_rows(size):
+    with pytest.raises(ValueError, match=f"observation of {size} values"):
+        observations.rows(jnp.zeros((3, size)))
 
 
 def test_spawn_in_a_corner_goal_opposite_prober_in_middle(env):

@@ -60,23 +60,28 @@ def policy():
     return net, jax.jit(lambda k: init_params(net, k, 4))(jax.random.PRNGKey(0))
 
 
+def _flat(obs: jax.Array) -> jax.Array:
+    """Rows (..., N + 1, 2) -> the env's flat layout (..., 2 (N + 1)), what the network reads."""
+    return obs.reshape(*obs.shape[:-2], -1)
+
+
 def test_pooled_policy_ignores_agent_order(policy):
     net, params = policy
     obs = jax.random.uniform(jax.random.PRNGKey(1), (6, 2, 4, 2), minval=-2, maxval=2)
     first = jnp.zeros((6, 2), bool).at[0].set(True)
     carry = initial_carry(SMALL, 2)
     apply = jax.jit(net.apply)
-    _, dist, value = apply(params, carry, obs, first)
-    _, dist_p, value_p = apply(params, carry, obs[:, :, jnp.array([2, 0, 1, 3])], first)  # prober row last
+    _, dist, value = apply(params, carry, _flat(obs), first)
+    _, dist_p, value_p = apply(params, carry, _flat(obs[:, :, jnp.array([2, 0, 1, 3])]), first)  # prober last
     np.testing.assert_allclose(dist.logits, dist_p.logits, atol=1e-5)
     np.testing.assert_allclose(value, value_p, atol=1e-5)
     # the prober's row is not one of the agents: moving it changes the output
-    _, _, value_m = apply(params, carry, obs.at[..., 3, :].add(0.7), first)
+    _, _, value_m = apply(params, carry, _flat(obs.at[..., 3, :].add(0.7)), first)
     assert np.abs(np.asarray(value_m - value)).max() > 1e-4
 
 
 def _step(network):
-    """The network's one-step form, jitted: (params, carry, obs (B, N + 1, 2), first (B,))."""
+    """The network's one-step form, jitted: (params, carry, obs (B, 2 (N + 1)), first (B,))."""
     return jax.jit(functools.partial(network.apply, method=ActorCritic.step))
 
 
@@ -88,15 +93,15 @@ def test_one_set_of_parameters_fits_every_swarm_size(policy):
                                 jax.random.PRNGKey(2))
         assert jax.tree.map(jnp.shape, shapes) == jax.tree.map(jnp.shape, params)
         obs = jax.random.uniform(jax.random.PRNGKey(rows), (3, rows, 2), minval=-2, maxval=2)
-        _, dist, value = _step(other)(params, initial_carry(SMALL, 3), obs, jnp.ones(3, bool))
+        _, dist, value = _step(other)(params, initial_carry(SMALL, 3), _flat(obs), jnp.ones(3, bool))
         assert dist.logits.shape == (3, 2, 5) and np.isfinite(np.asarray(value)).all()
     # two copies of every agent: the same softmax-weighted means
     obs = jax.random.uniform(jax.random.PRNGKey(3), (3, 4, 2), minval=-2, maxval=2)
     doubled = jnp.concatenate([obs[:, :3], obs[:, :3], obs[:, 3:]], axis=1)
     wide = make_network(SMALL, *_bounds(7), "discrete", 5)
     first, carry = jnp.ones(3, bool), initial_carry(SMALL, 3)
-    _, d1, v1 = _step(net)(params, carry, obs, first)
-    _, d2, v2 = _step(wide)(params, carry, doubled, first)
+    _, d1, v1 = _step(net)(params, carry, _flat(obs), first)
+    _, d2, v2 = _step(wide)(params, carry, _flat(doubled), first)
     np.testing.assert_allclose(d1.logits, d2.logits, atol=1e-5)
     np.testing.assert_allclose(v1, v2, atol=1e-5)
 

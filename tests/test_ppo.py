@@ -35,12 +35,12 @@ def setup(request):
 
 def test_rollout_first_flags_follow_done(setup):
     _, _, tr, _ = setup
-    assert tr.obs.shape == (SMOKE.rollout_length, SMOKE.num_envs, 3, 2)
+    assert tr.obs.shape == (SMOKE.rollout_length, SMOKE.num_envs, 6)  # flat: 3 rows of (x, y)
     assert bool(tr.first[0].all())
     np.testing.assert_array_equal(tr.first[1:], tr.done[:-1] > 0)
     assert tr.done.sum() > 0  # episodes of 5 steps end inside a 12-step rollout
     # the cue is visible exactly on first observations
-    np.testing.assert_array_equal(np.abs(np.asarray(tr.obs[..., 0, 0])) > 0, np.asarray(tr.first))
+    np.testing.assert_array_equal(np.abs(np.asarray(tr.obs[..., 0])) > 0, np.asarray(tr.first))
 
 
 def test_loss_at_the_acting_parameters(setup):
@@ -67,7 +67,7 @@ def test_minibatches_keep_each_env_sequence_whole(setup):
     _, _, _, batch = setup
     mbs = ppo_train.split_minibatches(batch, jax.random.PRNGKey(5), SMOKE.num_minibatches)
     size = SMOKE.num_envs // SMOKE.num_minibatches
-    assert mbs.transitions.obs.shape == (SMOKE.num_minibatches, SMOKE.rollout_length, size, 3, 2)
+    assert mbs.transitions.obs.shape == (SMOKE.num_minibatches, SMOKE.rollout_length, size, 6)
     seen = []
     for m in range(SMOKE.num_minibatches):
         for j in range(size):

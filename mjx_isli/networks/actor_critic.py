@@ -11,8 +11,8 @@ in discrete mode; a diagonal Gaussian whose mean is tanh-squashed into [-1, 1], 
 [-1, 1] by ``to_env_action``, in continuous mode.
 
 Both modules have two entry points that share parameters:
-  ``__call__(carry, obs (T, B, N + 1, 2), first (T, B))`` over a rollout (training), and
-  ``step(carry, obs (B, N + 1, 2), first (B,))`` for one step (acting),
+  ``__call__(carry, obs (T, B, 2 (N + 1)), first (T, B))`` over a rollout (training), and
+  ``step(carry, obs (B, 2 (N + 1)), first (B,))`` for one step (acting),
 each returning (carry, action distribution, value). ``first`` marks the first observation of an
 episode: the carry is reset to zeros before that step.
 """
@@ -29,8 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from mjx_isli import observations
+from mjx_isli.config import POOLINGS
 from mjx_isli.networks.embedding import EMBEDDING_INITS, EMBEDDINGS, ObservationEmbedding, grid_side
-from mjx_isli.networks.pooling import POOLINGS, AttentionPooling
+from mjx_isli.networks.pooling import AttentionPooling
 from mjx_isli.networks.s5 import S5Encoder, s5_initial_carry
 
 
@@ -245,19 +247,24 @@ class ActorCritic(nn.Module):
         return dist, self.critic(y)[..., 0]
 
     def _features(self, obs: jax.Array) -> jax.Array:
-        """obs (..., N + 1, 2) -> the encoder's input (..., F): the embedded rows flattened, or pooled."""
+        """obs (..., 2 (N + 1)), the env's flat layout -> the encoder's input (..., F): the embedded rows
+        flattened, or pooled."""
+        if obs.shape[-1] != 2 * len(self.obs_low):
+            raise ValueError(f"observation of {obs.shape[-1]} values; this network reads the flat layout of "
+                             f"{len(self.obs_low)} rows of (x, y), {2 * len(self.obs_low)} values")
+        r = observations.rows(obs)
         if self.cfg.pooling == "attention":
-            return self.pool(self.embed.rows(obs))
-        return self.embed(obs)
+            return self.pool(self.embed.rows(r))
+        return self.embed(r)
 
     def __call__(self, carry: Any, obs: jax.Array, first: jax.Array):
-        """Over a rollout: carry, obs (T, B, N + 1, 2) float32, first (T, B) bool -> carry, dist,
+        """Over a rollout: carry, obs (T, B, 2 (N + 1)) float32, first (T, B) bool -> carry, dist,
         value (T, B)."""
         carry, y = self.encoder(carry, self._features(obs), first)
         return (carry, *self._heads(y))
 
     def step(self, carry: Any, obs: jax.Array, first: jax.Array):
-        """One step: carry, obs (B, N + 1, 2) float32, first (B,) bool -> carry, dist, value (B,)."""
+        """One step: carry, obs (B, 2 (N + 1)) float32, first (B,) bool -> carry, dist, value (B,)."""
         carry, y = self.encoder.step(carry, self._features(obs), first)
         return (carry, *self._heads(y))
 
@@ -286,7 +293,7 @@ def size_independent(cfg: NetworkConfig) -> bool:
 def init_params(network: ActorCritic, key: jax.Array, n_rows: int) -> Any:
     """Parameters of ``network`` for observations of ``n_rows`` = N + 1 rows (both entry points)."""
     carry = initial_carry(network.cfg, 1)
-    obs = jnp.zeros((1, n_rows, 2), jnp.float32)
+    obs = jnp.zeros((1, 2 * n_rows), jnp.float32)
     return network.init(key, carry, obs, jnp.zeros((1,), bool), method=ActorCritic.step)
 
 

@@ -27,8 +27,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-POOLINGS = ("flatten", "attention")
-
 
 def attention_pool(queries: jax.Array, keys: jax.Array, values: jax.Array) -> jax.Array:
     """Multi-head attention of learnt queries over agents.

@@ -8,7 +8,7 @@ sign) and 0 otherwise. A memoryless policy earns 1/2 per step at best, a policy 
 
 It has the batched, auto-resetting TrainingWrapper API (reset(keys (B, 2)), step(state, action (B, 2)),
 ``done``/``info`` as documented in mjx_isli/wrappers.py) and the attributes the trainer reads
-(``obs_low``, ``obs_high``, ``n_agents``, ``action_bins``), with N = 2 (observation (3, 2)).
+(``obs_low``, ``obs_high``, ``n_agents``, ``action_bins``), with N = 2 (observation (6,): 3 rows).
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ class CueEnv:
         return EnvSpec(self.obs_low, self.obs_high, self.action_mode, self.action_bins, self.length)
 
     def _obs(self, cue: jax.Array, t: jax.Array) -> jax.Array:
-        """cue (B,) int32, t (B,) int32 -> (B, 3, 2) float32."""
+        """cue (B,) int32, t (B,) int32 -> (B, 6) float32, the env's flat layout (3 rows of x, y)."""
         x = jnp.where(t == 0, jnp.where(cue == 1, 0.5, -0.5), 0.0)
-        return jnp.zeros((cue.shape[0], self.n_agents + 1, 2)).at[:, 0, 0].set(x)
+        return jnp.zeros((cue.shape[0], 2 * (self.n_agents + 1))).at[:, 0].set(x)
 
     def _start(self, keys: jax.Array) -> tuple[jax.Array, jax.Array]:
         """keys (B, 2) -> cue (B,) int32, the keys for the next episode (B, 2)."""

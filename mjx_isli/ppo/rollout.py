@@ -21,7 +21,7 @@ from mjx_isli.networks.actor_critic import ActorCritic, to_env_action
 class RolloutState:
     """What acting carries from one env step to the next, for B envs."""
 
-    env_state: Any  # batched brax State; env_state.obs (B, N + 1, 2) float32
+    env_state: Any  # batched brax State; env_state.obs (B, 2 (N + 1)) float32
     carry: Any  # policy carry, leading axis B (S5: per-layer (B, P/2) complex64; feed-forward: ())
     first: jax.Array  # (B,) bool, env_state.obs is the first observation of an episode
 
