@@ -15,6 +15,18 @@ def test_rollout_json(capsys):
     assert out["episodes"] == 8 and out["policy"] == "oracle" and 0.0 <= out["accuracy"] <= 1.0
     lo, hi = out["accuracy_ci95"]
     assert lo <= out["accuracy"] <= hi
+    assert out["argv"] == ["isli", "rollout", "--policy", "oracle", "--episodes", "8", "--json",
+                           "--no-progress", "--set", "episode.length=256"]
+    assert set(out["code"]) == {"commit", "dirty", "source_sha256"} and out["device"]["platform"] == "cpu"
+
+
+def test_a_result_records_its_command_without_the_machines_folders(tmp_path):
+    from mjx_isli.cli.args import portable_argv
+
+    inside, outside = str(tmp_path / "runs" / "a"), "/elsewhere/b"
+    assert portable_argv(["eval", "--out", inside, f"--checkpoint={inside}", "--set", "x=1", outside],
+                         cwd=str(tmp_path)) == ["isli", "eval", "--out", "runs/a", "--checkpoint=runs/a",
+                                                "--set", "x=1", outside]
 
 
 @pytest.mark.parametrize("argv, field", [
@@ -132,6 +144,8 @@ def test_eval_prints_a_short_summary_and_json_with_the_flag(tmp_path, capsys):
     assert len(lines) == 3 and lines[0].startswith("oracle on pointmass, N=6, 4 episodes: ")
     assert f"accuracy {summary['accuracy']:.3f} [95% CI {lo:.3f}, {hi:.3f}]" in lines[0]
     assert lines[-1] == f"wrote {tmp_path / 'summary.json'}"
+    assert summary["argv"] == ["isli", *argv, "--out", str(tmp_path)]  # tmp_path: outside the working folder
+    assert summary["code"]["source_sha256"] and summary["device"]["platform"] == "cpu"
     assert main([*argv, "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["accuracy"] == summary["accuracy"] and printed["episodes"] == 4

@@ -92,6 +92,10 @@ def test_two_processes_train_as_one_process_on_as_many_devices(runs):
     ref, dist, _, _ = runs
     meta = checkpoint.load_meta(ref)
     assert checkpoint.load_meta(dist)["update"] == meta["update"] == 4
+    assert meta["argv"] == ["isli", "train", "--out", ref, *SMOKE]  # the command, recorded as it ran
+    resumed = checkpoint.load_meta(dist)["argv"]  # the command of the stage that wrote it: the resume
+    assert resumed[:3] == ["isli", "train", "--distributed"]
+    assert resumed[-5:] == ["--out", dist, "--resume", dist, "--no-progress"]
     final = [checkpoint.list_checkpoints(d)[-1] for d in (ref, dist)]
     one, two = (_params(os.path.join(path, "params.msgpack")) for path in final)
     assert jax.tree.structure(one) == jax.tree.structure(two) and len(jax.tree.leaves(one)) > 4

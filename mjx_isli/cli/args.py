@@ -177,16 +177,41 @@ def prober_from_args(args: argparse.Namespace, env: Any, transfer: bool | None =
                        args.transfer if transfer is None else transfer, args.temperature)
 
 
+def portable_argv(argv: list[str], cwd: str | None = None) -> list[str]:
+    """``isli`` and its arguments, each absolute path under the working directory (``cwd``) made
+    relative to it, also as a ``--flag=PATH`` value: a result records the command that repeats it from
+    the repository's root, not a machine's folders."""
+    cwd = os.path.abspath(cwd or os.getcwd())
+
+    def portable(arg: str) -> str:
+        flag, eq, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+        if os.path.isabs(value) and os.path.commonpath([cwd, os.path.abspath(value)]) == cwd:
+            value = os.path.relpath(value, cwd)
+        return flag + eq + value
+
+    return ["isli", *(portable(a) for a in argv)]
+
+
+def creation_record(args: argparse.Namespace) -> dict[str, Any]:
+    """What a result records when it is written: the command (``portable_argv`` of ``args.argv``, the
+    arguments as ``cli.main`` received them), the code (``provenance.code_identity``: commit, whether the
+    tree was dirty, a hash of the package's sources) and the device (``evaluate.device_info``)."""
+    from mjx_isli.evaluate import device_info
+    from mjx_isli.provenance import code_identity
+
+    return {"argv": portable_argv(args.argv), "code": code_identity(), "device": device_info()}
+
+
 def run_record(args: argparse.Namespace, prober: Any, env: Any) -> dict[str, Any]:
     """How a summary's prober and scenario were chosen: its checkpoint, whether it ran on the other
     backend, whether it sampled (as ``make_prober`` chose) and at which temperature, the --set
     overrides, and the MJX robot model (``mjx.robot``; None on the point-mass backend), which a
-    checkpoint's own scenario may set without any override."""
+    checkpoint's own scenario may set without any override; and ``creation_record``."""
     sample = args.checkpoint is not None and not prober.greedy
     return {"checkpoint": args.checkpoint, "transfer": bool(args.transfer and args.checkpoint),
             "sample": sample, "temperature": prober.temperature if sample else None,
             "overrides": list(args.set or []),
-            "robot": env.cfg.mjx.robot if env.backend == "mjx" else None}
+            "robot": env.cfg.mjx.robot if env.backend == "mjx" else None, **creation_record(args)}
 
 
 def progress_bar(total: int, desc: str, enabled: bool):

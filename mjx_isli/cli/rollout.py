@@ -10,7 +10,7 @@ from typing import Any
 import jax
 
 from mjx_isli.baselines import BASELINES, make_baseline
-from mjx_isli.cli.args import add_scenario_args, progress_bar, scenario_from_args
+from mjx_isli.cli.args import add_scenario_args, creation_record, progress_bar, scenario_from_args
 from mjx_isli.env import make_env
 from mjx_isli.rollout import make_runner, summarise
 
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         result = runner(jax.random.PRNGKey(args.seed), args.episodes, progress=bar.update)
     summary = summarise(result, cfg.episode.ctrl_dt)
     summary.update(policy=args.policy, backend=args.backend, n_agents=cfg.swarm.n_agents, seed=args.seed,
-                   leader=cfg.swarm.leader, wall_time_s=time.perf_counter() - start)
+                   leader=cfg.swarm.leader, wall_time_s=time.perf_counter() - start, **creation_record(args))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

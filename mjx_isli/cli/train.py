@@ -28,7 +28,7 @@ from typing import Any
 
 import jax
 
-from mjx_isli.cli.args import add_distributed_args, parse_overrides, start_distributed
+from mjx_isli.cli.args import add_distributed_args, parse_overrides, portable_argv, start_distributed
 from mjx_isli.config import from_dict
 from mjx_isli.env import BACKENDS, make_env
 from mjx_isli.ppo import checkpoint
@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     scenario, ppo, backend, seed = resolve_configs(args)
     env = make_env(scenario, backend=backend)
     trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))
-    meta = run_meta(trainer, backend, scenario.to_dict(), seed)
+    meta = dict(run_meta(trainer, backend, scenario.to_dict(), seed), argv=portable_argv(args.argv))
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,
                           progress=not args.no_progress, init_from=args.init, fit_schedule=args.fit_schedule,
