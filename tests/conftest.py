@@ -12,6 +12,10 @@ from mjx_isli import xla_cpu  # noqa: E402  (after the environment above, before
 
 xla_cpu.configure()
 
+from fast_tier import audit_mjx_physics, pytest_runtest_protocol  # noqa: E402, F401  (the hook, for pytest)
+
+audit_mjx_physics()  # a test that steps MJX carries the slow mark (fast_tier.py)
+
 # Brax prints one line per optional GPU backend it cannot import; keep test output readable.
 with contextlib.redirect_stdout(io.StringIO()):
     import brax.envs  # noqa: F401

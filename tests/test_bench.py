@@ -24,6 +24,7 @@ def quick(tmp_path_factory):
         return json.load(f)
 
 
+@pytest.mark.slow
 def test_header_names_the_device_versions_commit_and_arguments(quick):
     assert quick["schema"] == "isli-bench/1" and quick["complete"] is True
     assert quick["device"]["platform"] == "cpu" and quick["device"]["device_count"] >= 1
@@ -35,6 +36,7 @@ def test_header_names_the_device_versions_commit_and_arguments(quick):
     assert quick["profile"]["latency_calls"] == 50
 
 
+@pytest.mark.slow
 def test_every_section_ran_without_errors(quick):
     assert list(quick["sections"]) == list(bench.SECTIONS)
     for name, sec in quick["sections"].items():
@@ -42,6 +44,7 @@ def test_every_section_ran_without_errors(quick):
         assert sec["results"] and not any("error" in r or "skipped" in r for r in sec["results"]), name
 
 
+@pytest.mark.slow
 def test_section_contents(quick):
     s = quick["sections"]
     env = s["env"]["results"]
@@ -64,6 +67,7 @@ def test_section_contents(quick):
     assert policy["update"]["flops_per_env_step"] > 2 * policy["act"]["flops_per_env_step"] > 0
 
 
+@pytest.mark.slow
 def test_summary_lists_the_issue_targets(quick):
     summary = quick["summary"]
     assert [t["key"] for t in summary["targets"]] == [t[0] for t in bench.TARGETS]

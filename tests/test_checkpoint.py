@@ -196,6 +196,7 @@ def test_fitted_horizon_is_where_the_time_budget_ends():
     assert fitted_horizon(0, 2, 10.0, -3.0, 100) == 1  # past the budget; never a horizon of 0
 
 
+@pytest.mark.slow
 def test_fit_schedule_moves_the_horizon_and_records_it(tmp_path, monkeypatch):
     env = CueEnv(length=6)
     per_call = make_train(env, CFG.with_overrides({"updates_per_call": 1}), env.spec)  # 4 host calls

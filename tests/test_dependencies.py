@@ -106,12 +106,13 @@ def collect_imports(source: str, where: str = "<string>") -> list[Import]:
 
 @functools.cache
 def imports_of(folder: str) -> tuple[Import, ...]:
-    """The third-party imports of every .py file under ``ROOT / folder`` (standard library and the
-    project's own package left out)."""
+    """The third-party imports of every .py file under ``ROOT / folder`` (standard library, the
+    project's own package and the folder's own modules, e.g. tests/fast_tier.py, left out)."""
     found = []
     for path in sorted((ROOT / folder).rglob("*.py")):
         found += collect_imports(path.read_text(), str(path.relative_to(ROOT)))
-    return tuple(i for i in found if i.top not in sys.stdlib_module_names and i.top != "mjx_isli")
+    own = {"mjx_isli", *(path.stem for path in (ROOT / folder).glob("*.py"))}
+    return tuple(i for i in found if i.top not in sys.stdlib_module_names and i.top not in own)
 
 
 @functools.cache

@@ -68,6 +68,7 @@ def runs(tmp_path_factory):
     return ref, dist, stopped, outs
 
 
+@pytest.mark.slow
 def test_the_two_processes_stop_after_one_call_and_resume_to_the_end(runs):
     ref, dist, stopped, outs = runs
     assert [os.path.basename(p) for p in stopped] == ["ckpt_000000002"]
@@ -79,6 +80,7 @@ def test_the_two_processes_stop_after_one_call_and_resume_to_the_end(runs):
     assert not [n for n in os.listdir(dist) if n.startswith(".tmp_ckpt_")]
 
 
+@pytest.mark.slow
 def test_process_zero_alone_logs(runs):
     ref, dist, _, _ = runs
     with open(os.path.join(ref, "metrics.jsonl")) as f:
@@ -88,6 +90,7 @@ def test_process_zero_alone_logs(runs):
     assert [r["env_steps"] for r in two] == [r["env_steps"] for r in one] == [256, 512]  # one line per call
 
 
+@pytest.mark.slow
 def test_two_processes_train_as_one_process_on_as_many_devices(runs):
     ref, dist, _, _ = runs
     meta = checkpoint.load_meta(ref)
@@ -126,12 +129,15 @@ def evals(tmp_path_factory):
     return ref, zero, one, _wait(procs)
 
 
+@pytest.mark.slow
 def test_two_processes_evaluate_as_one_process_on_as_many_devices(evals):
     ref, zero, _, _ = evals
     one, two = (_summary(folder) for folder in (ref, zero))
     assert one["episodes"] == 6 and 0.0 < one["accuracy"] < 1.0 and one["misses"]["count"] > 0
     assert one["time_to_identification_median_s"] is not None
     assert (one.pop("device")["process_count"], two.pop("device")["process_count"]) == (1, 2)
+    argv_one, argv_two = one.pop("argv"), two.pop("argv")  # each its own command
+    assert argv_one[:4] == ["isli", "eval", "--out", ref] and "--distributed" in argv_two
     assert {k: v for k, v in two.items() if k != "wall_time_s"} == {
         k: v for k, v in one.items() if k != "wall_time_s"}
     with np.load(os.path.join(ref, "episodes.npz")) as a, np.load(os.path.join(zero, "episodes.npz")) as b:
@@ -140,6 +146,7 @@ def test_two_processes_evaluate_as_one_process_on_as_many_devices(evals):
             np.testing.assert_array_equal(b[name], a[name], err_msg=name)
 
 
+@pytest.mark.slow
 def test_process_zero_alone_shows_writes_and_prints(evals):
     ref, zero, one, ((_, _), (out_0, err_0), (out_1, err_1)) = evals
     assert sorted(os.listdir(zero)) == sorted(os.listdir(ref)) == EVAL_FILES  # no temporary files left

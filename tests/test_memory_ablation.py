@@ -20,8 +20,8 @@ def test_memory_cleared_every_step_ignores_the_carry(repo_script):
     memoryless = ablation.Memoryless(inner)
     assert memoryless.privileged is False and memoryless.name.startswith("s5, memory cleared")
     keys = jax.random.split(jax.random.PRNGKey(1), 3)
-    obs = jax.random.uniform(keys[0], (16, 3, 2), minval=-1.0, maxval=1.0)
-    later = jax.random.uniform(keys[1], (16, 3, 2), minval=-1.0, maxval=1.0)
+    obs = jax.random.uniform(keys[0], (16, 6), minval=-1.0, maxval=1.0)
+    later = jax.random.uniform(keys[1], (16, 6), minval=-1.0, maxval=1.0)
     first, not_first = jnp.ones((16,), bool), jnp.zeros((16,), bool)
     act = jax.jit(inner.act)
     carry, _ = act(inner.init_carry(16), obs, first, None, keys[2])  # a state that remembers obs

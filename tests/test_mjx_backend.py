@@ -15,6 +15,8 @@ from mjx_isli import scene
 from mjx_isli.backends.mjx import MjxBackend, MjxParams, active_contacts
 from mjx_isli.config import default_config
 
+pytestmark = pytest.mark.slow  # every test here steps MJX (tests/fast_tier.py)
+
 N = 6
 B = 8
 G = scene.GRAVITY
@@ -75,7 +77,7 @@ def mjx_step():
 
 
 def test_params_rescale_mass_derived_constants(force_env):
-    """Issue 1607: the quantities mj_setConst derives from mass follow the per-env mass."""
+    """MuJoCo issue 1607: the quantities mj_setConst derives from mass follow the per-env mass."""
     be = force_env.be
     mass = np.full(N + 1, be.cfg.mjx.robot_mass, np.float32)
     mass[0], mass[3] = 1.2, 0.7

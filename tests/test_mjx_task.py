@@ -14,6 +14,8 @@ from mjx_isli.config import default_config
 from mjx_isli.env import make_env
 from mjx_isli.rollout import make_runner
 
+pytestmark = pytest.mark.slow  # every test here steps MJX (tests/fast_tier.py)
+
 TRACK_TOLERANCE = 0.25  # m, max distance between the MJX and point-mass swarm centroids (seen: 0.13 m)
 GOAL_TOLERANCE = 0.3  # m, leader to goal at the end of the episode, as for the point masses
 

@@ -90,7 +90,7 @@ def _init(net):
 def _sequence_vs_step(net, params, seed):
     t_max, b = 64, 3
     k = jax.random.split(jax.random.PRNGKey(seed), 2)
-    obs = jax.random.uniform(k[0], (t_max, b, 3, 2), minval=-1.2, maxval=1.2)
+    obs = jax.random.uniform(k[0], (t_max, b, 6), minval=-1.2, maxval=1.2)  # 3 flat (x, y) rows
     first = jax.random.bernoulli(k[1], 0.05, (t_max, b)).at[0].set(True)
     carry0 = initial_carry(net.cfg, b)
     _, dist, value = jax.jit(net.apply)(params, carry0, obs, first)
@@ -127,8 +127,8 @@ def test_reset_makes_the_policy_forget_the_previous_episode():
     net = make_network(SMALL, LOW, HIGH, "discrete", 11)
     params = _init(net)
     k = jax.random.split(jax.random.PRNGKey(3), 2)
-    obs = jax.random.uniform(k[0], (40, 2, 3, 2), minval=-1, maxval=1)
-    other = obs.at[:20].set(jax.random.uniform(k[1], (20, 2, 3, 2), minval=-1, maxval=1))
+    obs = jax.random.uniform(k[0], (40, 2, 6), minval=-1, maxval=1)  # 3 flat (x, y) rows
+    other = obs.at[:20].set(jax.random.uniform(k[1], (20, 2, 6), minval=-1, maxval=1))
     first = jnp.zeros((40, 2), bool).at[20].set(True)
     carry = initial_carry(SMALL, 2)
     apply = jax.jit(net.apply)

@@ -32,6 +32,7 @@ def test_paired_returns(repo_script):
         paired.paired_counts(hit, hit, [1.0] * 3, [1.0] * 4)
 
 
+@pytest.mark.slow
 def test_shipped_probers_on_the_same_episodes(repo_script, tmp_path):
     paired = repo_script("eval/paired.py")
     out = tmp_path / "paired.json"

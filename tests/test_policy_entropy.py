@@ -32,6 +32,7 @@ def test_uniform_heads_have_the_maximum_entropy(setup):
     np.testing.assert_allclose(ent, 2 * np.log(env.action_bins), rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_greedy_and_sampled_trajectories_differ_and_stay_in_bounds(setup):
     script, env, network, params = setup
     greedy, sampled = (script.entropy_by_step(env, NetworkProber(network, params, greedy=g, name="p"), 4)

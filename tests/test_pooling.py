@@ -123,6 +123,7 @@ def trained(tmp_path_factory):
     return out, runner
 
 
+@pytest.mark.slow
 def test_attention_prober_loads_and_fine_tunes_at_another_swarm_size(trained):
     out, runner = trained
     five = FiveCueEnv(length=6)

@@ -82,6 +82,7 @@ def test_minibatches_keep_each_env_sequence_whole(setup):
     assert sorted(seen) == list(range(SMOKE.num_envs))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("setup", ["discrete"], indirect=True)
 def test_update_step_changes_parameters_and_reports_episodes(setup):
     trainer, runner, _, _ = setup
@@ -159,6 +160,7 @@ def _cue_run(memory: bool):
     return {k: float(v) for k, v in trainer.evaluate(runner.train.params, jax.random.PRNGKey(1)).items()}
 
 
+@pytest.mark.slow
 def test_s5_policy_learns_the_memory_task_that_feed_forward_cannot():
     """Return per episode: 7 if the cue is remembered, 3.5 in expectation for any memoryless policy."""
     s5 = _cue_run(memory=True)

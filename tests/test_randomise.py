@@ -97,6 +97,7 @@ def test_a_randomised_reset_keeps_the_nominal_episode_but_its_physics(envs):
     assert not np.any(np.asarray(a.pipeline_state.params.mass) == np.asarray(b.pipeline_state.params.mass))
 
 
+@pytest.mark.slow
 def test_every_episode_of_a_slot_draws_new_physics(envs):
     """Under the pool's auto-reset each episode's params are ``reset(rng)``'s of its own key: new physics
     every episode, the same as resetting each finished env from its key, and no pending state counts as
@@ -124,6 +125,7 @@ def test_every_episode_of_a_slot_draws_new_physics(envs):
         wrapper.reset(jax.random.split(jax.random.PRNGKey(4), b), env.physics.default_params())
 
 
+@pytest.mark.slow
 def test_training_logs_the_physics_the_episodes_drew_and_nothing_when_nominal(envs):
     """Trainer metrics ``physics_<field>_{min,mean,max}`` (ppo.train.physics_stats of
     TrainingWrapper.episode_params) and the metrics.jsonl entry made of them (runner.physics_line): the

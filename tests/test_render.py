@@ -198,6 +198,7 @@ def test_bad_sizes_rejected(cfg):
     assert render_cli.parse_size("320X240") == (320, 240)
 
 
+@pytest.mark.slow
 def test_cli_side_by_side_both_backends(tmp_path, capsys):
     parser = argparse.ArgumentParser(prog="isli")
     render_cli.add_parser(parser.add_subparsers(dest="command"))

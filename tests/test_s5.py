@@ -93,6 +93,7 @@ def test_scan_equals_step_recurrence_over_256_steps_with_resets(layer):
     np.testing.assert_allclose(x_scan, x_loop, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_outputs_after_a_reset_ignore_earlier_inputs(layer):
     module, params = layer
     u, _, x0 = _inputs(2)

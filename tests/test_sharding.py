@@ -91,12 +91,14 @@ def results(tmp_path_factory):
     return out[1], out[DEVICES]
 
 
+@pytest.mark.slow
 def test_the_subprocess_has_four_devices_and_splits_the_envs(results):
     one, four = results
     assert int(one["devices"]) == 1 and int(four["devices"]) == DEVICES
     assert four["first_spec"].tolist() == ["env"] and int(four["first_devices"]) == DEVICES
 
 
+@pytest.mark.slow
 def test_training_on_four_devices_matches_one(results):
     one, four = results
     keys = sorted(k for k in one if k.startswith(("metric_", "param_")))
@@ -110,6 +112,7 @@ def test_training_on_four_devices_matches_one(results):
     np.testing.assert_allclose(four["eval_accuracy"], one["eval_accuracy"], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_num_envs_must_divide_over_the_devices(results):
     one, four = results
     assert str(one["indivisible_error"]) == ""  # one device divides anything
@@ -117,6 +120,7 @@ def test_num_envs_must_divide_over_the_devices(results):
     assert "ppo.num_envs=6" in message and "device count" in message
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("prober", ["oracle", "s5"])
 def test_eval_on_four_devices_equals_one(results, prober):
     one, four = results
@@ -130,6 +134,7 @@ def test_eval_on_four_devices_equals_one(results, prober):
             np.testing.assert_allclose(four[k], one[k], rtol=1e-6, atol=1e-6, err_msg=k)
 
 
+@pytest.mark.slow
 def test_a_sweep_on_four_devices_equals_one(results):
     one, four = results
     assert one["sweep_identified"].shape == (3, 3)

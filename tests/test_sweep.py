@@ -102,6 +102,7 @@ def small_sweep():
     return summary, arrays, plain
 
 
+@pytest.mark.slow
 def test_the_nominal_point_is_isli_eval_episode_by_episode(small_sweep):
     summary, arrays, plain = small_sweep
     assert summary["calls"] == 2 and summary["points_per_call"] == 2
@@ -111,6 +112,7 @@ def test_the_nominal_point_is_isli_eval_episode_by_episode(small_sweep):
     np.testing.assert_array_equal(arrays["leader"], np.broadcast_to(plain["leader"], (3, EPISODES)))
 
 
+@pytest.mark.slow
 def test_low_friction_changes_the_episodes(small_sweep):
     summary, arrays, _ = small_sweep
     assert not np.allclose(arrays["return"][0], arrays["return"][2], rtol=1e-3)
@@ -119,6 +121,7 @@ def test_low_friction_changes_the_episodes(small_sweep):
     assert home["paired_vs_nominal"] == {"only_point": 0, "only_nominal": 0, "p": 1.0}
 
 
+@pytest.mark.slow
 def test_the_results_are_written_and_tabled(small_sweep, tmp_path):
     summary, arrays, _ = small_sweep
     sweep.write_sweep(str(tmp_path), summary, arrays)
@@ -131,6 +134,7 @@ def test_the_results_are_written_and_tabled(small_sweep, tmp_path):
     assert len(table) == 4 and table[3].endswith("nominal")
 
 
+@pytest.mark.slow
 def test_the_recorded_command_repeats_the_sweep(small_sweep):
     summary = dict(small_sweep[0], checkpoint=None, overrides=["episode.length=16"], transfer=False,
                    sample=False)

@@ -87,6 +87,7 @@ def every_robot(commands):
 
 # -- pure functions and the model's constants: no compile ---------------------------------------------
 
+@pytest.mark.slow
 def test_robot_world_collides_wheels_with_the_floor_only():
     """Contacts of a robot world: 4 wheel-floor pairs (2 contacts each, friction [roller, grip]) and the
     wall guard against the 4 walls; the bumper touches nothing (robots meet through bumper_forces)."""

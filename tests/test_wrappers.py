@@ -33,6 +33,7 @@ def short_env():
     return TrainingWrapper(make_env(default_config(**{"episode.length": 4})))
 
 
+@pytest.mark.slow
 def test_auto_reset_draws_fresh_leaders_and_corners(short_env):
     b = 2500
     state = jax.jit(short_env.reset)(jax.random.split(jax.random.PRNGKey(2), b))
@@ -93,6 +94,7 @@ def test_training_statistics_leave_out_cut_short_episodes():
     assert float(s["episodes"]) == 2 and float(s["episode_return"]) == 7.0 and float(s["accuracy"]) == 0.5
 
 
+@pytest.mark.slow
 def test_ppo_evaluation_ignores_the_training_stagger():
     """The in-run evaluation plays whole episodes: a staggered training wrapper evaluates like a plain one."""
     from mjx_isli.networks.actor_critic import init_params, make_network
@@ -139,6 +141,7 @@ def _reference_step(env):
     return jax.jit(step)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fraction", [0.25, 1.0])
 def test_pool_episodes_are_fresh_and_match_resetting_every_step(fraction):
     """Synchronised 3-step episodes: at 1/4 the pool refreshes on the step after each episode end (no
