@@ -224,7 +224,7 @@ def temperatures() -> list[str]:
 
 
 def targets(oracle: dict) -> list[str]:
-    """Issue 5's targets, each with the measured figure it is judged on (computed, not typed in).
+    """The performance targets, each with the measured figure it is judged on (computed, not typed in).
 
     A target is judged on the greedy evaluation (``isli eval``'s default); the sampled one (``--sample``,
     the stochastic policy that PPO optimises) is shown beside it where it was run."""
@@ -267,7 +267,7 @@ def targets(oracle: dict) -> list[str]:
         model = _best_s5(n)
         s, sampled = both(model) if model else (None, None)
         measured = f"{_acc_ci(s)} ({model}: {_training(model)}){sampled_note(sampled)}" if s else ""
-        if s and s["accuracy"] < 0.90:  # the issue asks for the figure with what limits it
+        if s and s["accuracy"] < 0.90:  # a missed target is shown with what limits it
             measured += ("; what limits it: training under the device budget, in stages of one command "
                          "(at most 10 minutes) that each restart the learning-rate schedule, each stage at "
                          f"N = {n} gaining less than the one before (docs/PPO.md, \"A curriculum over N\")")
@@ -309,10 +309,10 @@ def targets(oracle: dict) -> list[str]:
             # the same 1,000 episodes (seed 0) for both
             if "time_to_identification_median_s" in s5_cpu and "time_to_identification_median_s" in b:
                 m5, mb = s5_cpu["time_to_identification_median_s"], b["time_to_identification_median_s"]
-                add(f"(not the issue's measure) S5 vs {h} (N = 6): median time to identification, "
+                add(f"(not the target's measure) S5 vs {h} (N = 6): median time to identification, "
                     "misses as never", f"{_median(s5_cpu)} vs {_median(b)}",
                     m5 is not None and (mb is None or m5 < mb))
-    return ["## Targets (issue 5)", "",
+    return ["## Targets", "",
             "Judged on greedy actions (`isli eval`'s default); the sampled figures (`--sample`) are shown "
             "beside them. An accuracy target is judged on the point estimate, shown with its 95% Wilson "
             "interval. Time to identification is the mean over identified episodes only, so a prober that "

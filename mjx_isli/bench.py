@@ -57,7 +57,7 @@ ENV_BACKEND_SHARES = {"pointmass": 1.0, "mjx": 2.0, "wheels": 3.0}  # split of t
 # cost more, the wheel model's most
 ENV_MODELS = {"pointmass": ("pointmass", {}), "mjx": ("mjx", {}), "wheels": ("mjx", {"mjx.robot": "wheels"})}
 # env section label -> (backend, scenario overrides)
-EVAL_EPISODES_TARGET = 10_000  # episodes of the issue's evaluation target
+EVAL_EPISODES_TARGET = 10_000  # episodes of the evaluation target (eval/PERFORMANCE.md, "Targets")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +119,7 @@ PROFILES: dict[str, Profile] = {
                    copy_mib=1024, max_seconds=240.0),
 }
 
-# The issue's targets (issue 6), for one H100: (key, description, comparison, limit).
+# Performance targets (eval/PERFORMANCE.md, "Targets"), one H100: (key, description, comparison, limit).
 TARGETS = (
     ("train_pointmass_n6_fast", "training, point mass, N=6, fast preset, env steps/s", ">=", 2e6),
     ("train_mjx_n6_fast", "training, MJX, N=6, fast preset, env steps/s", ">=", 5e5),
@@ -685,7 +685,7 @@ def _ok_rows(doc: dict[str, Any], section: str) -> list[dict[str, Any]]:
 
 def summarise(doc: dict[str, Any]) -> dict[str, Any]:
     """Headline numbers across sections: best env rates, MJX N=30/N=6 cost, MJX/C, training split and
-    FLOP rate as a fraction of the measured matmul rate, eval times, latency; the issue's targets."""
+    FLOP rate as a fraction of the measured matmul rate, eval times, latency; the performance targets."""
     s: dict[str, Any] = {}
     env = _ok_rows(doc, "env")
     best: dict[str, dict[str, Any]] = {}
@@ -799,7 +799,7 @@ def table(doc: dict[str, Any]) -> str:
     for dtype, v in s.get("matmul_flop_per_s", {}).items():
         lines.append(f"  matmul {dtype}: {_fmt(v)} FLOP/s")
     if s.get("targets"):
-        lines.append("  the issue's targets are for one H100:")
+        lines.append("  the performance targets are for one H100:")
     for t in s.get("targets", []):
         met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
         lines.append(f"  target {t['key']:28s} {t['target']:>9s}  measured {_fmt(t['measured']):>9s}  {met}")
