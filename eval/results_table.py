@@ -15,6 +15,7 @@ import json
 import os
 
 from mjx_isli.atomic import atomic_write
+from mjx_isli.gap import format_table as gap_table
 from mjx_isli.provenance import (
     all_env_steps,
     backend_label,
@@ -559,6 +560,27 @@ def brax_comparison() -> list[str]:
             "includes compilation; env steps/s is each trainer's own last reading.", "", *out]
 
 
+def gap_matrices() -> list[str]:
+    """The sim-to-real gap matrices (``isli gap``'s gap.json files, under eval/results/gap*/): one table
+    per run, a row per prober, a column per real-robot loop condition."""
+    out = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "eval", "results", "gap*", "gap.json"))):
+        with open(path) as f:
+            g = json.load(f)
+        folder = os.path.relpath(os.path.dirname(path), os.path.join(ROOT, "eval"))
+        where = f"{g['backend']}, N = {g['n_agents']}, {g['episodes']:,} episodes a cell"
+        out += [f"### {where} ({device_kind(g)})",
+                "", f"`{' '.join(g['argv'])}` ({folder}; heatmap: [gap.png]({folder}/gap.png))", "",
+                gap_table(g), ""]
+    if not out:
+        return []
+    return ["## The sim-to-real gap matrix", "",
+            "Each prober under each real-robot loop condition (docs/LOOP.md: `mjx_isli/gap.py` says what "
+            "each sets), greedy, on the same episodes in every cell; off nominal, the change and the exact "
+            "McNemar p-value against the prober's nominal cell. A checkpoint trained on MJX runs on the "
+            "point masses as `isli eval --transfer` runs it.", "", *out]
+
+
 def main() -> None:
     oracle = _oracle_returns()
     rows = []
@@ -601,7 +623,7 @@ def main() -> None:
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     lines.append("| " + " | ".join(str(c) for c in PAPER_ROW) + " |")
     lines += ["", *targets(oracle), *temperatures(), *return_terms(), *misses(), *memory(), *pooling(),
-              *sweeps(), *brax_comparison()]
+              *sweeps(), *brax_comparison(), *gap_matrices()]
     atomic_write(os.path.join(ROOT, "eval", "RESULTS.md"), lambda f: f.write("\n".join(lines) + "\n"))
     print(f"wrote eval/RESULTS.md: {len(rows)} rows in the main table, {len(lines)} lines")
 

@@ -117,6 +117,36 @@ class EpisodeConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The loop between the software and the robots (mjx_isli/loop.py): what a real deployment adds to the
+    ideal env, on every backend. The paper's robots ran at 10 Hz under motion capture (section IV); the
+    defaults are the ideal loop (commands every control step, exact and instant fixes, identical robots),
+    with which the env is bit for bit the one without this block. Each value is one episode's, or drawn per
+    episode from ``randomise.NAME`` where that range is set."""
+
+    control_period: int = 1  # control steps per controller update, commands held between (zero-order
+    # hold): 1 = every step (20 Hz at ctrl_dt 0.05 s), 2 = the paper's 10 Hz loop (section IV)
+    obs_latency: int = 0  # control steps from a position fix to its use (observation, controllers, counts)
+    act_latency: int = 0  # control steps from a command to its effect at the motors
+    position_noise: float = 0.0  # m, std of the Gaussian error of each fix, per robot and axis; chosen
+    # here as a scale: motion capture ~0.001 m, overhead-camera tracking 0.01-0.03 m
+    dropout: float = 0.0  # probability per robot and control step that a fix is missing (the last is held)
+    speed_spread: float = 0.0  # relative per-robot spread s of the speed clip: max_speed x (1 + s u), u
+    # uniform in [-1, 1] per robot and episode
+    gain_spread: float = 0.0  # relative per-robot spread of the actuation gain: the applied acceleration
+    # is the command x (1 + s u), u uniform in [-1, 1] per robot and episode (kinematic, any backend)
+    stopped_robots: int = 0  # swarm robots (any of the N, the leader included) that stop responding once
+    # per episode: they brake to rest and stay, an obstacle whose interaction count is kept
+    stop_window: tuple[float, float] = (0.0, 0.0)  # s, each stopped robot stops at a time uniform in this
+    # window of the episode
+
+    @property
+    def ideal(self) -> bool:
+        """True for the defaults: the env skips the loop entirely."""
+        return self == LoopConfig()
+
+
+@dataclasses.dataclass(frozen=True)
 class WheelsConfig:
     """The wheel-level robot (``mjx.robot = "wheels"``, mjx_isli/backends/wheels.py, docs/MECANUM.md).
 
@@ -221,12 +251,31 @@ class RandomiseConfig:
     # direction; e.g. [0.005, 0.05]
     stall_torque: tuple[float, float] | None = None  # N m, wheels only: every motor's stall torque; e.g.
     # [0.05, 0.2]
+    # The loop's fields (LoopConfig, any backend), drawn per episode in the same way; an integer field's
+    # draw is uniform over the whole numbers of its range, both ends included
+    control_period: tuple[float, float] | None = None  # control steps; e.g. [1, 2] (20 Hz or 10 Hz)
+    obs_latency: tuple[float, float] | None = None  # control steps; e.g. [0, 2]
+    act_latency: tuple[float, float] | None = None  # control steps; e.g. [0, 2]
+    position_noise: tuple[float, float] | None = None  # m; e.g. [0, 0.02]
+    dropout: tuple[float, float] | None = None  # probability per robot and step; e.g. [0, 0.1]
+    speed_spread: tuple[float, float] | None = None  # relative; e.g. [0, 0.2]
+    gain_spread: tuple[float, float] | None = None  # relative; e.g. [0, 0.2]
 
     @property
     def active(self) -> dict[str, tuple[float, float]]:
-        """The randomised fields and their ranges (empty: the nominal physics)."""
+        """The randomised fields and their ranges (empty: the nominal physics and loop)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
                 if getattr(self, f.name) is not None}
+
+    @property
+    def physical(self) -> dict[str, tuple[float, float]]:
+        """The randomised physical fields (PHYSICAL_AXES, the MJX robots' parameters) and their ranges."""
+        return {k: v for k, v in self.active.items() if k in PHYSICAL_AXES}
+
+    @property
+    def loop(self) -> dict[str, tuple[float, float]]:
+        """The randomised loop fields (LOOP_AXES) and their ranges."""
+        return {k: v for k, v in self.active.items() if k in LOOP_AXES}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,6 +287,7 @@ class ScenarioConfig:
     reward: RewardConfig = RewardConfig()
     episode: EpisodeConfig = EpisodeConfig()
     mjx: MjxConfig = MjxConfig()
+    loop: LoopConfig = LoopConfig()
     randomise: RandomiseConfig = RandomiseConfig()
 
     def __post_init__(self):
@@ -383,6 +433,7 @@ def validate(cfg: ScenarioConfig) -> None:
     _check(cfg.episode.action_mode in ACTION_MODES, "episode.action_mode", f"one of {ACTION_MODES}",
            cfg.episode.action_mode)
     _validate_mjx(cfg)
+    _validate_loop(cfg)
     _validate_randomise(cfg.randomise)
     half_free = min(cfg.arena.width, cfg.arena.height) / 2
     _check(cfg.arena.corner_margin < half_free, "arena.corner_margin",
@@ -459,6 +510,51 @@ PHYSICAL_AXES = {
 WHEEL_AXES = ("roller_friction", "stall_torque")  # the axes only the wheels robot has
 
 
+MAX_CONTROL_PERIOD = 20  # control steps (1 s at ctrl_dt 0.05 s); chosen here: slower loops do not flock
+MAX_LATENCY = 10  # control steps (0.5 s at ctrl_dt 0.05 s); chosen here: the ring buffers hold this + 1
+# fixes and commands per robot, and a ROS 2 loop's delay is a few steps (the paper's 10 Hz: 0.1 s a step)
+# The loop's fields (LoopConfig) that randomise.NAME may range over: name -> (lowest allowed value,
+# highest allowed value, whether the highest is included, whether whole numbers only)
+LOOP_AXES = {
+    "control_period": (1, MAX_CONTROL_PERIOD, True, True),
+    "obs_latency": (0, MAX_LATENCY, True, True),
+    "act_latency": (0, MAX_LATENCY, True, True),
+    "position_noise": (0.0, 1.0, True, False),
+    "dropout": (0.0, 1.0, False, False),
+    "speed_spread": (0.0, 1.0, False, False),
+    "gain_spread": (0.0, 1.0, False, False),
+}
+
+
+def loop_bound(name: str) -> tuple[str, Any]:
+    """(the allowed values in words, a predicate) of loop field ``name``."""
+    low, high, closed, whole = LOOP_AXES[name]
+    words = (f"{'an integer' if whole else 'a number'} in [{low}, {high}{']' if closed else ')'}"
+             + (" (m)" if name == "position_noise" else ""))
+
+    def ok(v: Any) -> bool:
+        if not _finite(v) or (whole and float(v) != int(v)):
+            return False
+        return low <= v and (v <= high if closed else v < high)
+
+    return words, ok
+
+
+def _validate_loop(cfg: ScenarioConfig) -> None:
+    lp, n = cfg.loop, cfg.swarm.n_agents
+    for name, (_, _, _, whole) in LOOP_AXES.items():
+        v = getattr(lp, name)
+        words, ok = loop_bound(name)
+        _check(ok(v) and (isinstance(v, int) or not whole), f"loop.{name}", words, v)
+    _check(isinstance(lp.stopped_robots, int) and 0 <= lp.stopped_robots <= n, "loop.stopped_robots",
+           f"an integer in [0, {n}] (swarm.n_agents)", lp.stopped_robots)
+    duration = cfg.episode.length * cfg.episode.ctrl_dt
+    lo, hi = lp.stop_window
+    _check(_finite(lo) and _finite(hi) and 0.0 <= lo <= hi < duration, "loop.stop_window",
+           f"a window [t0, t1] of seconds with 0 <= t0 <= t1 < the episode's {duration:g} s",
+           list(lp.stop_window))
+
+
 def axis_bound(name: str) -> tuple[str, Any]:
     """(the allowed range in words, a predicate) of physical axis ``name``'s values."""
     low, closed, high, _ = PHYSICAL_AXES[name]
@@ -472,7 +568,7 @@ def _validate_randomise(r: RandomiseConfig) -> None:
         _check(isinstance(rng, tuple) and len(rng) == 2 and all(_finite(v) for v in rng), field,
                "None or a range [lo, hi] of two finite numbers", shown)
         _check(rng[0] <= rng[1], field, "a range [lo, hi] with lo <= hi", shown)
-        words, ok = axis_bound(name)
+        words, ok = axis_bound(name) if name in PHYSICAL_AXES else loop_bound(name)
         _check(ok(rng[0]) and ok(rng[1]), field, f"a range of values {words}", shown)
 
 

@@ -5,8 +5,10 @@ Data path of one control step (``IsliEnv.step``), one module per stage:
     actions.to_accel            prober action -> world-frame acceleration
     prober.prober_repulsion     push on swarm agents near the prober (eqs 7-8)
     flocking.swarm_accel        alpha lattice + leader terms + push (eqs 3-5)
+    loop.actuate                (real-robot loop only) commands held at its rate, delayed, per-robot gain
     speed_governor              every agent's command limited so its speed stays under its clip
     backend.step                integrate (pointmass: double integrators; mjx: robots with contact)
+    loop.sense                  (real-robot loop only) noisy, dropped, delayed fixes: what the rest reads
     prober.interactions         counts within R (eqs 5-6), belief = softmax(counts)
     rewards.reward_terms        Table I terms, weighted sum
     observations.observe        relative positions + prober position
@@ -21,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env, State
 
-from mjx_isli import actions, flocking, observations, prober, rewards
+from mjx_isli import actions, flocking, loop, observations, prober, rewards
 from mjx_isli.config import ScenarioConfig, default_config
 from mjx_isli.generator import Generator
 from mjx_isli.types import Backend, EnvState
@@ -76,7 +78,8 @@ class IsliEnv(Env):
         self.physics = make_backend(backend, self.cfg)
         self.generator = Generator(self.cfg)
         self.n_agents = self.cfg.swarm.n_agents
-        self.randomised = bool(self.cfg.randomise.active)  # each reset draws its episode's physics
+        self.randomised = bool(self.cfg.randomise.physical)  # each reset draws its episode's physics
+        self.loop = loop.active(self.cfg)  # the real-robot loop (mjx_isli/loop.py); False: the ideal one
         self.action_mode = self.cfg.episode.action_mode
         self.action_bins = self.cfg.prober.action_bins
         self.obs_low, self.obs_high = observations.observation_bounds(self.cfg)
@@ -114,47 +117,58 @@ class IsliEnv(Env):
         physics = self.physics.init(pos0, params, k_phys)
         pos, vel = self.physics.positions(physics), self.physics.velocities(physics)
         n = self.n_agents
+        ls = loop.init(self.cfg, jax.random.fold_in(rng, loop.LOOP_SALT), pos, vel) if self.loop else None
         es = EnvState(physics=physics, params=params, positions=pos, velocities=vel, leader=leader,
                       corner=corner, goal=goal, pi_integral=jnp.zeros(2, jnp.float32),
                       counts=jnp.zeros(n, jnp.int32), prev_accel=jnp.zeros(2, jnp.float32),
-                      step=jnp.int32(0), rng=k_next)
+                      step=jnp.int32(0), rng=k_next, loop=ls)
         zero = jnp.float32(0.0)
         metrics = {f"r_{k}": zero for k in rewards.weights(self.cfg.reward)}
         metrics.update(identified=zero, prober_leader_distance=jnp.linalg.norm(pos[n] - pos[leader]),
                        leader_goal_distance=jnp.linalg.norm(goal - pos[leader]))
-        return State(pipeline_state=es, obs=observations.observe(pos), reward=zero, done=zero,
+        seen = pos if ls is None else ls.sensed_pos
+        return State(pipeline_state=es, obs=observations.observe(seen), reward=zero, done=zero,
                      metrics=metrics, info={"truncation": zero})
 
     def step(self, state: State, action: jax.Array) -> State:
         cfg, es, n = self.cfg, state.pipeline_state, self.n_agents
         dt = cfg.episode.ctrl_dt
-        pos, vel = es.positions, es.velocities
+        ls = es.loop
+        # what the software reads: the true state, or the loop's delayed, noisy fixes
+        seen, seen_vel = (es.positions, es.velocities) if ls is None else (ls.sensed_pos, ls.sensed_vel)
         a_prober = actions.to_accel(action, cfg.prober, self.action_mode)
-        push = prober.prober_repulsion(pos[:n], pos[n], cfg.prober)
-        a_swarm = flocking.swarm_accel(pos[:n], vel[:n], es.leader, es.goal, es.pi_integral, push,
+        push = prober.prober_repulsion(seen[:n], seen[n], cfg.prober)
+        a_swarm = flocking.swarm_accel(seen[:n], seen_vel[:n], es.leader, es.goal, es.pi_integral, push,
                                        cfg.flocking, cfg.swarm.max_accel)
-        accel = speed_governor(vel, jnp.concatenate([a_swarm, a_prober[None]], axis=0), self._max_speed, dt)
+        command, max_speed = jnp.concatenate([a_swarm, a_prober[None]], axis=0), self._max_speed
+        if ls is not None:
+            ls, held, command = loop.actuate(ls, command, es.step)
+            a_prober, max_speed = held[n], loop.speed_limits(ls.params, max_speed, es.step)
+        accel = speed_governor(es.velocities, command, max_speed, dt)
         physics = self.physics.step(es.physics, accel, es.params)
         pos, vel = self.physics.positions(physics), self.physics.velocities(physics)
+        t = es.step + 1
+        if ls is not None:
+            ls = loop.sense(ls, pos, vel, t)
+        seen = pos if ls is None else ls.sensed_pos
 
         lim = cfg.flocking.integral_limit
-        integral = jnp.clip(es.pi_integral + (es.goal - pos[es.leader]) * dt, -lim, lim)
-        counts = es.counts + prober.interactions(pos[:n], pos[n], cfg.prober.interaction_radius)
+        integral = jnp.clip(es.pi_integral + (es.goal - seen[es.leader]) * dt, -lim, lim)
+        counts = es.counts + prober.interactions(seen[:n], seen[n], cfg.prober.interaction_radius)
         belief = prober.leader_belief(counts)
         terms = rewards.reward_terms(belief, es.leader, pos[n], vel[n], pos[es.leader], vel[es.leader],
                                      es.prev_accel, a_prober, cfg.reward)
         reward = rewards.total_reward(terms, cfg.reward)
-        t = es.step + 1
         done = (t >= cfg.episode.length).astype(jnp.float32)
         es = es.replace(physics=physics, positions=pos, velocities=vel, pi_integral=integral, counts=counts,
-                        prev_accel=a_prober, step=t)
+                        prev_accel=a_prober, step=t, loop=ls)
         # the incoming metrics carried on: a wrapper's own entries (brax's EpisodeWrapper adds "reward")
         metrics = dict(state.metrics, **{f"r_{k}": v for k, v in terms.items()})
         metrics.update(identified=prober.identified(counts, es.leader).astype(jnp.float32),
                        prober_leader_distance=jnp.linalg.norm(pos[n] - pos[es.leader]),
                        leader_goal_distance=jnp.linalg.norm(es.goal - pos[es.leader]))
         info = dict(state.info, truncation=done)
-        return state.replace(pipeline_state=es, obs=observations.observe(pos), reward=reward, done=done,
+        return state.replace(pipeline_state=es, obs=observations.observe(seen), reward=reward, done=done,
                              metrics=metrics, info=info)
 
 

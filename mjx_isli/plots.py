@@ -7,6 +7,7 @@
 - ``belief_over_time``: the belief Q of one episode, one line per agent, the leader highlighted (Fig. 5).
 - ``accuracy_vs_n``: identification accuracy with its 95% interval against the swarm size.
 - ``sweep_accuracy``: accuracy over a domain-randomisation grid (``isli sweep``).
+- ``gap_heatmap``: the sim-to-real gap matrix, accuracy per prober and loop condition (``isli gap``).
 """
 
 from __future__ import annotations
@@ -128,4 +129,24 @@ def sweep_accuracy(summary: dict, path: str, title: str = "") -> None:
     ax.set_title(title + (" (ringed: nominal)" if any(r["nominal"] for r in summary["points"]) else ""))
     if rest:
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
+    _save(fig, path)
+
+
+def gap_heatmap(summary: dict, path: str, title: str = "") -> None:
+    """The gap matrix (``gap.py``'s summary): a cell per prober (row) and condition (column), coloured by
+    accuracy and labelled with it; a cell whose paired change from nominal has p < 0.05 is starred."""
+    conds, rows = summary["conditions"], summary["rows"]
+    acc = np.array([[r["cells"][c]["accuracy"] for c in conds] for r in rows])
+    fig, ax = plt.subplots(figsize=(max(6.0, 2.5 + 0.8 * len(conds)), 1.8 + 0.5 * len(rows)))
+    image = ax.imshow(acc, vmin=min(0.5, float(acc.min())), vmax=1.0, cmap="viridis", aspect="auto")
+    for i, r in enumerate(rows):
+        for j, c in enumerate(conds):
+            x = r["cells"][c]
+            star = "*" if x.get("p_value_vs_nominal", 1.0) < 0.05 else ""
+            ax.text(j, i, f"{x['accuracy']:.2f}{star}", ha="center", va="center", fontsize="small",
+                    color="white" if x["accuracy"] < 0.8 else "black")
+    ax.set_xticks(range(len(conds)), conds, rotation=45, ha="right")
+    ax.set_yticks(range(len(rows)), [r["source"] for r in rows])
+    fig.colorbar(image, ax=ax, label="accuracy")
+    ax.set_title(f"{title}\n*: p < 0.05 against nominal, paired (exact McNemar)", fontsize="medium")
     _save(fig, path)

@@ -143,8 +143,8 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
                          "follows eqs 1-2 exactly); sweep --backend mjx (with --transfer for a point-mass "
                          "prober)")
     if env.randomised:
-        raise ValueError(f"--set randomise.{sorted(env.cfg.randomise.active)[0]}: a sweep sets every point's "
-                         "physics itself; sweep the axes with --axis instead")
+        raise ValueError(f"--set randomise.{sorted(env.cfg.randomise.physical)[0]}: a sweep sets every "
+                         "point's physics itself; sweep the axes with --axis instead")
     planar_only = [a for a in axes if a in WHEEL_AXES and env.cfg.mjx.robot != "wheels"]
     if planar_only:
         raise ValueError(f"--axis {planar_only[0]} is a parameter of the wheels robot only; add --set "

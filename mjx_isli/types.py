@@ -28,6 +28,7 @@ class EnvState:
     prev_accel: jax.Array  # (2,) float32, m/s^2, the prober's previous commanded acceleration
     step: jax.Array  # () int32, control steps taken in this episode
     rng: jax.Array  # PRNG key for this env's future draws (auto-reset)
+    loop: Any = None  # loop.LoopState under a real-robot loop (mjx_isli/loop.py); None: the ideal loop
 
 
 class Backend(Protocol):

@@ -128,7 +128,7 @@ class TrainingWrapper(Wrapper):
         """``stagger``: None takes the wrapper's setting; False gives whole first episodes (evaluation)."""
         if params is not None and self.env.randomised:
             raise ValueError("per-env params conflict with the scenario's randomise ranges "
-                             f"({sorted(self.env.cfg.randomise.active)}): each episode draws its own")
+                             f"({sorted(self.env.cfg.randomise.physical)}): each episode draws its own")
         state = self._reset(rng) if params is None else self._reset_with_params(rng, params)
         batch = rng.shape[0]
         pending, pending_obs = self._pending(state.pipeline_state)

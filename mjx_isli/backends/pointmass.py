@@ -29,8 +29,8 @@ class PointMassBackend:
     name = "pointmass"
 
     def __init__(self, cfg: ScenarioConfig):
-        if cfg.randomise.active:
-            name, rng = next(iter(cfg.randomise.active.items()))
+        if cfg.randomise.physical:
+            name, rng = next(iter(cfg.randomise.physical.items()))
             raise ValueError(f"config field randomise.{name}={list(rng)!r} needs the mjx backend: a point "
                              "mass has no physical parameter to randomise")
         self.cfg = cfg

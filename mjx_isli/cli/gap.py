@@ -1,0 +1,69 @@
+"""``isli gap``: the sim-to-real gap matrix, probers x real-robot loop conditions (gap.py)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+import numpy as np
+
+from mjx_isli import gap
+from mjx_isli.atomic import atomic_write, write_json
+from mjx_isli.cli.args import add_scenario_args, check_out, creation_record, parse_overrides, progress_bar
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("gap", help="the sim-to-real gap matrix: probers x real-robot loop conditions",
+                              description=gap.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenario_args(p, backend_default="pointmass")
+    p.add_argument("--prober", action="append", required=True, metavar="NAME|PATH",
+                   help="a baseline by name or a checkpoint (run folder or checkpoint); repeat for rows. A "
+                        "checkpoint of the other backend runs as with isli eval --transfer")
+    p.add_argument("--conditions", default=None, metavar="A,B,...",
+                   help="the columns (default: all; nominal always runs first): " + "; ".join(
+                       f"{name} ({', '.join(f'{k}={v}' for k, v in o.items()) or 'the ideal loop'})"
+                       for name, o in gap.CONDITIONS.items()))
+    p.add_argument("--episodes", type=int, default=500, help="episodes per cell (the same in every cell)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="directory for gap.json, gap.npz and gap.png")
+    p.add_argument("--chunk", type=int, default=64, help="steps per compiled chunk (progress granularity)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjx_isli.config import from_dict
+
+    conditions = gap.parse_conditions(args.conditions)  # before any JAX work: bad input fails at once
+    check_out(args.out, "folder")
+    overrides = parse_overrides(args.set)
+    loop_keys = [k for k in overrides if k.startswith(("loop.", "randomise."))]
+    if loop_keys:
+        raise ValueError(f"--set {loop_keys[0]}: the conditions set the loop; give the scenario's other "
+                         "fields only")
+    if args.leader is not None:
+        overrides["swarm.leader"] = args.leader
+    backend = args.backend or "pointmass"
+    cfg = from_dict({"swarm.n_agents": args.n or 6, **overrides})
+    cells = len(args.prober) * len(conditions)
+    with progress_bar(cells * cfg.episode.length, f"gap: {cells} cells x{args.episodes}",
+                      not args.no_progress) as bar:
+        summary, arrays = gap.matrix(cfg, backend, args.prober, conditions, args.episodes, args.seed,
+                                     args.chunk, progress=bar.update)
+    summary.update(overrides=list(args.set or []), **creation_record(args))
+    table = gap.format_table(summary)
+    if args.out:
+        from mjx_isli import plots
+
+        os.makedirs(args.out, exist_ok=True)
+        write_json(os.path.join(args.out, "gap.json"), summary)
+        atomic_write(os.path.join(args.out, "gap.npz"), lambda f: np.savez_compressed(f, **arrays),
+                     binary=True)
+        plots.gap_heatmap(summary, os.path.join(args.out, "gap.png"),
+                          f"{backend}, N={summary['n_agents']}, {args.episodes} episodes a cell")
+    print(table)
+    if args.out:
+        print(f"wrote {os.path.join(args.out, 'gap.json')}")
+    return 0

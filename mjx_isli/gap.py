@@ -1,0 +1,133 @@
+"""The sim-to-real gap matrix: probers x real-robot loop conditions (``isli gap``).
+
+Each cell evaluates one prober under one condition, a set of ``loop.*`` overrides (mjx_isli/loop.py) on
+top of the run's scenario, over the same episodes: every cell of a row runs the seed's episodes with the
+same starts and leaders (the loop's draws are folded out of the episode key, so a condition changes no
+other draw): common random numbers. So each cell is paired against its prober's nominal cell: the
+accuracy change, the exact McNemar p-value on the episodes only one of the two identified, and the
+median time to identification (misses counted as never) beside the nominal one.
+
+The conditions are the ones a deployment meets first (the paper's loop: 10 Hz under motion capture
+through ROS 2, section IV); ``CONDITIONS`` says what each sets. "latency k" is k control steps of
+end-to-end delay split between sensing and actuation (obs k // 2, act k - k // 2), because a ROS 2 loop
+delays both (the fix's transport to the node, the command's to the robot).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+CONDITIONS: dict[str, dict[str, Any]] = {
+    "nominal": {},
+    "10hz": {"loop.control_period": 2},  # the paper's loop rate at ctrl_dt 0.05 s
+    "latency1": {"loop.act_latency": 1},
+    "latency2": {"loop.obs_latency": 1, "loop.act_latency": 1},
+    "latency3": {"loop.obs_latency": 1, "loop.act_latency": 2},
+    "noise1cm": {"loop.position_noise": 0.01},
+    "noise2cm": {"loop.position_noise": 0.02},
+    "noise3cm": {"loop.position_noise": 0.03},
+    "dropout10": {"loop.dropout": 0.1},
+    "stopped1": {"loop.stopped_robots": 1, "loop.stop_window": [5.0, 25.0]},  # one robot, early to mid
+    "hetero": {"loop.speed_spread": 0.2, "loop.gain_spread": 0.2},  # +-20% per robot
+    "deployed": {"loop.control_period": 2, "loop.obs_latency": 1, "loop.act_latency": 1,
+                 "loop.position_noise": 0.01, "loop.dropout": 0.05, "loop.speed_spread": 0.1,
+                 "loop.gain_spread": 0.1},  # all of the above at once, at their mild settings
+}
+
+
+def parse_conditions(names: str | None) -> list[str]:
+    """``--conditions a,b,...`` -> names (all of CONDITIONS if None); "nominal" is always run first."""
+    chosen = list(CONDITIONS) if names is None else [c.strip() for c in names.split(",") if c.strip()]
+    unknown = [c for c in chosen if c not in CONDITIONS]
+    if unknown or not chosen:
+        raise ValueError(f"--conditions {names!r}: unknown condition(s) {unknown}; valid: {list(CONDITIONS)}")
+    return ["nominal", *[c for c in dict.fromkeys(chosen) if c != "nominal"]]
+
+
+def cell(summary: dict, result: dict, nominal: dict | None) -> dict:
+    """One cell from ``evaluate``'s summary and per-episode result, paired against the nominal cell's
+    result (``nominal``: its per-episode arrays; None for the nominal cell itself)."""
+    from mjx_isli.stats import discordant, mcnemar_exact
+
+    hit = np.asarray(result["identified"], bool)
+    out = {"accuracy": summary["accuracy"], "accuracy_ci95": summary["accuracy_ci95"],
+           "time_to_identification_s": summary["time_to_identification_s"],
+           "time_to_identification_median_s": summary["time_to_identification_median_s"],
+           "return_mean": summary["return_mean"], "episodes": summary["episodes"]}
+    if nominal is not None:
+        only_nominal, only_here = discordant(nominal["identified"], hit)
+        out.update(accuracy_change=float(hit.mean() - np.mean(nominal["identified"])),
+                   only_nominal=only_nominal, only_here=only_here,
+                   p_value_vs_nominal=mcnemar_exact(only_nominal, only_here))
+    return out
+
+
+def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episodes: int, seed: int = 0,
+           chunk: int = 64, progress=None) -> tuple[dict, dict]:
+    """Evaluate every prober (a baseline's name, else a checkpoint path; a checkpoint of the other
+    backend runs with --transfer's leave) under every condition over ``episodes`` episodes of ``seed``:
+    (summary with its "rows", arrays "identified" and "time_to_identification" of shape (probers,
+    conditions, episodes)). Each cell compiles its own evaluation: a condition changes the env."""
+    from mjx_isli.baselines import BASELINES
+    from mjx_isli.env import make_env
+    from mjx_isli.evaluate import make_prober
+
+    conditions = parse_conditions(",".join(conditions))
+    rows, hits, ttis = [], [], []
+    for spec in probers:
+        policy, checkpoint = (spec, None) if spec in BASELINES else (None, spec)
+        transfer = checkpoint is not None and _backend_of(checkpoint) != backend
+        cells, nominal, row_hits, row_ttis = {}, None, [], []
+        for name in conditions:
+            env = make_env(cfg.with_overrides(CONDITIONS[name]), backend=backend)
+            prober = make_prober(env, policy, checkpoint, transfer=transfer)
+            summary, result = _evaluate(env, prober, episodes, seed, chunk, progress)
+            cells[name] = cell(summary, result, nominal)
+            nominal = nominal or result
+            row_hits.append(result["identified"])
+            row_ttis.append(result["time_to_identification"])
+        rows.append({"prober": prober.name, "source": spec, "transfer": transfer, "cells": cells})
+        hits.append(row_hits)
+        ttis.append(row_ttis)
+    summary = {"conditions": conditions, "condition_overrides": {c: CONDITIONS[c] for c in conditions},
+               "backend": backend, "n_agents": cfg.swarm.n_agents, "episodes": episodes, "seed": seed,
+               "rows": rows}
+    arrays = {"identified": np.asarray(hits, bool), "time_to_identification": np.asarray(ttis)}
+    return summary, arrays
+
+
+def _backend_of(checkpoint: str) -> str:
+    from mjx_isli.ppo.checkpoint import load_meta, require_checkpoint
+
+    return load_meta(require_checkpoint(checkpoint))["backend"]
+
+
+def _evaluate(env, prober, episodes: int, seed: int, chunk: int, progress) -> tuple[dict, dict]:
+    from mjx_isli.evaluate import evaluate
+
+    return evaluate(env, prober, episodes, seed, chunk, progress=progress)
+
+
+def format_table(summary: dict) -> str:
+    """The matrix as a Markdown table: a row per prober, a column per condition, each cell accuracy
+    [95% interval] and, off nominal, the change with its McNemar p-value."""
+    conds = summary["conditions"]
+    lines = ["| prober | " + " | ".join(conds) + " |", "|---|" + "---:|" * len(conds)]
+    for row in summary["rows"]:
+        cells = []
+        for c in conds:
+            x = row["cells"][c]
+            lo, hi = x["accuracy_ci95"]
+            text = f"{x['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]"
+            if "accuracy_change" in x:
+                text += f" ({100 * x['accuracy_change']:+.1f} pt, p={x['p_value_vs_nominal']:.2g})"
+            cells.append(text)
+        lines.append(f"| {row['source']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def accuracy_matrix(summary: dict) -> np.ndarray:
+    """(probers, conditions) accuracies, for the heatmap."""
+    return np.array([[row["cells"][c]["accuracy"] for c in summary["conditions"]] for row in summary["rows"]])

@@ -1,0 +1,65 @@
+"""The sim-to-real gap matrix (mjx_isli/gap.py, ``isli gap``): the conditions, the paired cells, the
+table, and one tiny matrix through the command line on the point-mass backend."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mjx_isli import gap
+from mjx_isli.cli import main
+from mjx_isli.config import default_config
+
+
+def test_every_condition_is_a_valid_scenario():
+    for name, overrides in gap.CONDITIONS.items():
+        cfg = default_config(**overrides)
+        assert cfg.loop.ideal == (name == "nominal"), name
+
+
+def test_conditions_run_nominal_first_once_and_unknown_ones_are_refused():
+    assert gap.parse_conditions("noise1cm,nominal,10hz,noise1cm") == ["nominal", "noise1cm", "10hz"]
+    assert gap.parse_conditions(None) == list(gap.CONDITIONS)
+    with pytest.raises(ValueError, match=r"unknown condition\(s\) \['5hz'\]"):
+        gap.parse_conditions("10hz,5hz")
+
+
+def test_a_cell_is_paired_against_the_nominal_episodes():
+    nominal = {"identified": np.array([1, 1, 1, 1, 0, 1, 1, 1], bool)}
+    here = {"identified": np.array([1, 0, 0, 1, 1, 0, 1, 1], bool)}
+    summary = {"accuracy": 5 / 8, "accuracy_ci95": [0.3, 0.9], "time_to_identification_s": 3.0,
+               "time_to_identification_median_s": 4.0, "return_mean": -10.0, "episodes": 8}
+    c = gap.cell(summary, here, nominal)
+    assert (c["only_nominal"], c["only_here"]) == (3, 1)
+    assert c["accuracy_change"] == pytest.approx(-2 / 8)
+    assert c["p_value_vs_nominal"] == pytest.approx(0.625)  # two-sided exact binomial, 1 of 4 at 1/2
+    assert "accuracy_change" not in gap.cell(summary, nominal, None)
+
+
+@pytest.mark.slow
+def test_the_command_writes_the_matrix_with_its_record(tmp_path, capsys):
+    out = tmp_path / "gap"
+    rc = main(["gap", "--prober", "oracle", "--prober", "random", "--conditions", "latency2,dropout10",
+               "--episodes", "6", "--set", "episode.length=64", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    summary = json.loads((out / "gap.json").read_text())
+    assert summary["conditions"] == ["nominal", "latency2", "dropout10"]
+    assert [r["source"] for r in summary["rows"]] == ["oracle", "random"]
+    assert summary["argv"][:2] == ["isli", "gap"] and "code" in summary and "device" in summary
+    oracle = summary["rows"][0]["cells"]
+    assert oracle["latency2"]["only_nominal"] + oracle["latency2"]["only_here"] <= 6
+    arrays = np.load(out / "gap.npz")
+    assert arrays["identified"].shape == (2, 3, 6)
+    assert (out / "gap.png").stat().st_size > 0
+    table = capsys.readouterr().out
+    assert table.startswith("| prober | nominal | latency2 | dropout10 |") and "| random |" in table
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--conditions", "5hz"], "unknown condition"),
+    (["--set", "loop.dropout=0.2"], "--set loop.dropout: the conditions set the loop"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
+    assert main(["gap", "--prober", "oracle", "--episodes", "2", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
