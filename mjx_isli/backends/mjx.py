@@ -87,8 +87,12 @@ def draw_params(cfg: ScenarioConfig, key: jax.Array) -> MjxParams:
 
 
 def clip_norm(f: jax.Array, limit: jax.Array) -> jax.Array:
-    """Rows of ``f`` (K, 2) scaled down to norm at most ``limit`` (K,)."""
-    norm = jnp.linalg.norm(f, axis=-1)
+    """Rows of ``f`` (K, 2) scaled down to norm at most ``limit`` (K,). The norm of a zero row is taken
+    where its derivative is finite (the double-where form), so that a zero command, e.g. before the first
+    of a delayed log (fit.py), keeps derivatives through the robots finite."""
+    squared = jnp.sum(f * f, axis=-1)
+    nonzero = squared > 0
+    norm = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, squared, 1.0)), 0.0)
     scale = jnp.minimum(1.0, limit / jnp.maximum(norm, 1e-9))
     return f * scale[:, None]
 
@@ -121,7 +125,7 @@ class MjxBackend:
         return draw_params(self.cfg, key)
 
     def model_for(self, params: MjxParams) -> mjx.Model:
-        """The mjx.Model with ``params`` written in (mass-derived constants rescaled, issue 1607)."""
+        """The mjx.Model with ``params`` written in (mass-derived constants rescaled, MuJoCo issue 1607)."""
         idx, model = self.index, self.model
         ratio = params.mass / self.cfg.mjx.robot_mass  # (N + 1,)
         yaw_friction = params.floor_friction * params.mass * scene.GRAVITY * scene.YAW_FRICTION_RADIUS

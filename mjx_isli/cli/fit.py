@@ -1,0 +1,71 @@
+"""``isli fit``: the MJX robots' parameters fitted to a logged run (fit.py)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from typing import Any
+
+from mjx_isli import fit
+from mjx_isli.atomic import write_json
+from mjx_isli.cli.args import check_out, creation_record, parse_overrides
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("fit", help="system identification: MJX robot parameters fitted to a log",
+                              description=fit.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--log", required=True, help="the logged run: .npz (t, positions, commands) or .csv "
+                                                f"({','.join(fit.CSV_COLUMNS)})")
+    p.add_argument("--params", required=True, metavar="A,B,...",
+                   help=f"the parameters to fit: {', '.join(fit.PARAMETERS)} (wheels robot only: "
+                        f"{', '.join(fit.WHEELS_ONLY)})")
+    p.add_argument("--bounds", action="append", metavar="NAME=LO,HI",
+                   help="a parameter's search bounds (default: " + "; ".join(
+                       f"{k} {lo:g}-{hi:g}" for k, ((lo, hi), _) in fit.CONTINUOUS.items())
+                        + f"; latency 0-{fit.MAX_FIT_LATENCY})")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="a scenario field, e.g. --set mjx.robot=wheels (arena, control and physics steps)")
+    p.add_argument("--popsize", type=int, default=16, help="differential evolution's population factor")
+    p.add_argument("--maxiter", type=int, default=30, help="differential evolution's generations at most")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="file for the result as JSON (fit.json)")
+    p.set_defaults(func=run)
+    return p
+
+
+def parse_bounds(items: list[str] | None) -> dict[str, tuple[float, float]]:
+    """``--bounds NAME=LO,HI`` -> {name: (lo, hi)}; ValueError naming a bad one."""
+    out = {}
+    for item in items or []:
+        name, _, raw = item.partition("=")
+        try:
+            lo, hi = (float(v) for v in raw.split(","))
+        except ValueError:
+            raise ValueError(f"--bounds {item!r}: expected NAME=LO,HI") from None
+        if name not in fit.PARAMETERS or not lo < hi:
+            raise ValueError(f"--bounds {item!r}: NAME one of {list(fit.PARAMETERS)} and LO < HI")
+        out[name] = (lo, hi)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from mjx_isli.config import from_dict
+
+    cfg = from_dict(parse_overrides(args.set))
+    names = fit.check_names([n.strip() for n in args.params.split(",") if n.strip()], cfg.mjx.robot)
+    bounds = parse_bounds(args.bounds)
+    for flag in ("popsize", "maxiter"):
+        if getattr(args, flag) < 1:
+            raise ValueError(f"--{flag}={getattr(args, flag)} is invalid: must be an integer >= 1")
+    check_out(args.out, "file")
+    log = fit.read_log(args.log, cfg.episode.ctrl_dt)  # before anything compiles
+    result = fit.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter)
+    result.update(log=os.path.basename(args.log), overrides=list(args.set or []), **creation_record(args))
+    print(fit.format_result(result))
+    if args.out:
+        write_json(args.out, result)
+        print(f"wrote {args.out}")
+    else:
+        print(json.dumps({k: v for k, v in result.items() if k not in ("code", "device")}, indent=2))
+    return 0

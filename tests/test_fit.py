@@ -1,0 +1,135 @@
+"""System identification (mjx_isli/fit.py, ``isli fit``): the log formats and their refusals, the
+standard errors, the excitation, and (slow tier) known parameters recovered from a log that the
+simulator generated with noise."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_isli import fit
+from mjx_isli.cli import main
+from mjx_isli.config import default_config
+
+DT = default_config().episode.ctrl_dt
+
+
+def _log(steps: int = 5, robots: int = 2) -> dict:
+    rng = np.random.default_rng(0)
+    return {"t": np.arange(steps) * DT, "positions": rng.normal(size=(steps, robots, 2)),
+            "commands": rng.normal(size=(steps, robots, 2))}
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_a_log_reads_back_as_written(tmp_path, suffix):
+    log = _log()
+    path = str(tmp_path / f"run{suffix}")
+    fit.write_log(path, log["t"], log["positions"], log["commands"])
+    back = fit.read_log(path, DT)
+    for k in log:
+        np.testing.assert_allclose(back[k], log[k], rtol=1e-8, atol=1e-12)
+
+
+def _npz(tmp_path, **arrays) -> str:
+    path = str(tmp_path / "bad.npz")
+    np.savez(path, **arrays)
+    return path
+
+
+def test_bad_logs_are_refused_naming_the_file_and_the_fault(tmp_path):
+    log = _log()
+    cases = {
+        "missing array\\(s\\) \\['commands'\\]": dict(t=log["t"], positions=log["positions"]),
+        "unequal lengths: t has 4 steps, positions 5": dict(t=log["t"][:4], positions=log["positions"],
+                                                           commands=log["commands"]),
+        "time is not increasing at step 2": dict(t=log["t"][[0, 1, 1, 3, 4]], positions=log["positions"],
+                                                 commands=log["commands"]),
+        "expected episode.ctrl_dt=0.05 s": dict(t=log["t"] * 2, positions=log["positions"],
+                                                commands=log["commands"]),
+        "non-finite values in positions": dict(t=log["t"], positions=log["positions"] * np.nan,
+                                               commands=log["commands"]),
+        "at least 3 steps of 2 robots": dict(t=log["t"][:2], positions=log["positions"][:2],
+                                             commands=log["commands"][:2]),
+    }
+    for message, arrays in cases.items():
+        with pytest.raises(ValueError, match=f"log .*bad.npz: .*{message}"):
+            fit.read_log(_npz(tmp_path, **arrays), DT)
+
+
+def test_a_csv_with_a_missing_column_or_row_is_refused(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("t,robot,x,y,ax\n0,0,0,0,0\n")
+    with pytest.raises(ValueError, match=r"missing column\(s\) \['ay'\]"):
+        fit.read_log(str(path), DT)
+    path.write_text("t,robot,x,y,ax,ay\n0,0,0,0,0,0\n0,1,0,0,0,0\n0.05,0,0,0,0,0\n")
+    with pytest.raises(ValueError, match="unequal lengths: 3 rows for 2 robots at 2 times"):
+        fit.read_log(str(path), DT)
+
+
+def test_parameter_names_are_checked_against_the_robot_model():
+    assert fit.check_names(["latency", "floor_friction"], "planar") == ["floor_friction", "latency"]
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['grip'\]"):
+        fit.check_names(["grip"], "planar")
+    with pytest.raises(ValueError, match="roller_friction: a parameter of the wheels robot only"):
+        fit.check_names(["roller_friction"], "planar")
+
+
+def test_standard_errors_are_those_of_least_squares_and_inf_where_unexcited():
+    """A linear model r = a x - y: the Gauss-Newton error of a is sigma / |x|; b has no effect."""
+    x = jnp.linspace(-1.0, 1.0, 50)
+    noise = jnp.asarray(np.random.default_rng(0).normal(0.0, 0.1, 50), jnp.float32)
+    y = 2.0 * x + noise
+
+    def residuals(p):
+        return p[0] * x + 0.0 * p[1] - y
+
+    a_hat = float(jnp.sum(x * y) / jnp.sum(x * x))
+    errors = fit._standard_errors(residuals, np.array([a_hat, 0.3]), 2)
+    r = np.asarray(residuals(jnp.array([a_hat, 0.3])))
+    expected = np.sqrt(r @ r / (50 - 2) / float(jnp.sum(x * x)))
+    assert errors[0] == pytest.approx(expected, rel=1e-3) and errors[1] == float("inf")
+
+
+def test_the_excitation_holds_each_block_then_its_negative_within_the_bound():
+    cmd = fit.excitation(3, 45, 2.0, seed=1, hold_steps=5)
+    assert cmd.shape == (45, 3, 2)
+    np.testing.assert_array_equal(cmd[0:5], np.repeat(cmd[:1], 5, 0))
+    np.testing.assert_array_equal(cmd[5:10], -cmd[0:5])
+    norms = np.linalg.norm(cmd, axis=-1)
+    assert norms.max() <= 2.0 + 1e-9 and norms.min() >= 0.4 - 1e-9
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--params", "grip"], "unknown parameter"),
+    (["--params", "mass", "--bounds", "mass=2,1"], "LO < HI"),
+    (["--params", "mass", "--log", "missing.npz"], "missing.npz"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, message, capsys, tmp_path):
+    log = str(tmp_path / "run.npz")
+    fit.write_log(log, *_log().values())
+    assert main(["fit", "--log", log, *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+@pytest.mark.slow
+def test_known_parameters_are_recovered_from_a_simulated_noisy_log(tmp_path, capsys):
+    """Planar robots, friction low enough that the traction limit binds on some blocks, a weak motor and
+    two steps of actuation latency, 2 mm of position noise: each within 10% of the truth, latency exact."""
+    cfg = default_config()
+    truth = {"floor_friction": 0.1, "motor_gain": 0.8, "latency": 2}
+    log = fit.synthetic_log(cfg, truth, np.array([[-1.0, 0.0], [1.0, 0.5]]), steps=60, max_accel=2.0,
+                            noise=0.002, seed=0)
+    path, out = str(tmp_path / "run.csv"), str(tmp_path / "fit.json")
+    fit.write_log(path, log["t"], log["positions"], log["commands"])
+    assert main(["fit", "--log", path, "--params", "floor_friction,motor_gain,latency", "--popsize", "8",
+                 "--maxiter", "15", "--out", out]) == 0
+    result = json.loads(open(out).read())
+    assert result["fitted"]["latency"] == 2
+    for name in ("floor_friction", "motor_gain"):
+        assert abs(result["fitted"][name] / truth[name] - 1) < 0.1, (name, result["fitted"])
+        assert 0 < result["standard_error"][name] < 0.1 * truth[name]
+    assert result["rms_error_m"] < 0.004 < result["rms_error_at_nominal_m"]
+    assert result["argv"][:2] == ["isli", "fit"] and result["log"] == "run.csv"
+    assert "latency: 2 control steps" in capsys.readouterr().out
