@@ -14,6 +14,11 @@ same as the ranges that ``--set randomise.NAME=[lo,hi]`` draws per episode in tr
     roller_friction     wheels only: friction along the rollers' free direction
     stall_torque        wheels only: every motor's stall torque, N m
 
+The real-robot loop's fields (config.LOOP_AXES, docs/LOOP.md) are axes too, on either backend:
+``--axis obs_latency=0,1,2 --axis position_noise=0,0.01,0.02``. A loop point changes the env's program,
+so each combination of loop values compiles its own evaluation, over the same episodes; the physical
+points under it are batched as above.
+
 An axis not given stays at the scenario's value (``mjx.floor_friction``, ``mjx.robot_mass``, gain 1, no
 spread, ``mjx.wheels.roller_friction``, ``mjx.wheels.stall_torque``); the grid is the Cartesian product
 of the axes, in the order given. Every point runs the same episodes (common random numbers): episode i
@@ -42,7 +47,9 @@ import time
 import numpy as np
 
 from mjx_isli.atomic import atomic_write, write_json
-from mjx_isli.config import PHYSICAL_AXES, WHEEL_AXES, axis_bound
+from mjx_isli.config import LOOP_AXES, PHYSICAL_AXES, WHEEL_AXES, axis_bound, loop_bound
+
+AXES = (*PHYSICAL_AXES, *LOOP_AXES)  # every --axis name: the MJX robots' parameters, then the loop's
 
 
 def parse_axes(items: list[str] | None) -> dict[str, list[float]]:
@@ -53,15 +60,15 @@ def parse_axes(items: list[str] | None) -> dict[str, list[float]]:
         name, sep, raw = item.partition("=")
         if not sep:
             raise ValueError(f"--axis expects NAME=V1,V2,..., got {item!r}")
-        if name not in PHYSICAL_AXES:
-            raise ValueError(f"--axis {name!r} is not a swept parameter; one of {sorted(PHYSICAL_AXES)}")
+        if name not in AXES:
+            raise ValueError(f"--axis {name!r} is not a swept parameter; one of {list(AXES)}")
         if name in axes:
             raise ValueError(f"--axis {name} is given twice")
         try:
             values = [float(v) for v in raw.split(",")]
         except ValueError:
             raise ValueError(f"--axis {name}={raw!r}: values must be numbers, comma-separated") from None
-        bound, ok = axis_bound(name)
+        bound, ok = axis_bound(name) if name in PHYSICAL_AXES else loop_bound(name)
         for v in values:
             if not ok(v):
                 raise ValueError(f"--axis {name}={v!r} is invalid: must be {bound}")
@@ -69,7 +76,7 @@ def parse_axes(items: list[str] | None) -> dict[str, list[float]]:
             raise ValueError(f"--axis {name}={raw!r} repeats a value")
         axes[name] = values
     if not axes:
-        raise ValueError(f"give at least one --axis NAME=V1,V2,... (NAME one of {sorted(PHYSICAL_AXES)})")
+        raise ValueError(f"give at least one --axis NAME=V1,V2,... (NAME one of {list(AXES)})")
     return axes
 
 
@@ -80,11 +87,23 @@ def grid_points(axes: dict[str, list[float]], nominal: dict[str, float]) -> list
 
 
 def nominal_values(cfg) -> dict[str, float]:
-    """Every axis at the scenario's value: the physics that training saw."""
+    """Every axis at the scenario's value: the physics that training saw, and the scenario's loop."""
     return {"floor_friction": float(cfg.mjx.floor_friction), "mass": float(cfg.mjx.robot_mass),
             "motor_gain": 1.0, "mass_spread": 0.0, "motor_gain_spread": 0.0,
             "roller_friction": float(cfg.mjx.wheels.roller_friction),
-            "stall_torque": float(cfg.mjx.wheels.stall_torque)}
+            "stall_torque": float(cfg.mjx.wheels.stall_torque),
+            **{name: float(getattr(cfg.loop, name)) for name in LOOP_AXES}}
+
+
+def loop_env(env, point: dict[str, float]):
+    """``env`` itself where ``point``'s loop values are its scenario's, else an env of the same scenario
+    and backend with them (the loop's integer fields as integers)."""
+    from mjx_isli.env import make_env
+
+    values = {f"loop.{n}": (int(point[n]) if LOOP_AXES[n][3] else point[n]) for n in LOOP_AXES}
+    if all(getattr(env.cfg.loop, n) == point[n] for n in LOOP_AXES):
+        return env
+    return make_env(env.cfg.with_overrides(values), backend=env.backend)
 
 
 def episode_draws(seed: int, episodes: int, n_robots: int) -> np.ndarray:
@@ -127,6 +146,26 @@ def plan(n_points: int, episodes: int, max_batch: int) -> tuple[int, int]:
     return per_call, -(-n_points // per_call)
 
 
+def loop_groups(points: list[dict[str, float]], axes: dict[str, list[float]]) -> dict[tuple, list[int]]:
+    """The indices of ``points`` under each combination of the loop axes' values, in grid order (one
+    group when no loop field is swept)."""
+    groups: dict[tuple, list[int]] = {}
+    for i, p in enumerate(points):
+        groups.setdefault(tuple(p[a] for a in axes if a in LOOP_AXES), []).append(i)
+    return groups
+
+
+def schedule(axes: dict[str, list[float]], episodes: int, max_batch: int) -> tuple[int, int]:
+    """(physical points per call, calls) of a sweep over ``axes``: each loop combination's physical
+    points batched by ``plan``, or one call each where no physical axis is swept."""
+    points = grid_points(axes, {})
+    groups = loop_groups(points, axes)
+    per_call, _ = plan(max(len(g) for g in groups.values()), episodes, max_batch)
+    if not any(a in PHYSICAL_AXES for a in axes):
+        return 1, len(groups)
+    return per_call, sum(-(-len(g) // per_call) for g in groups.values())
+
+
 def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 0, max_batch: int = 16_384,
           chunk: int = 64, progress=None) -> tuple[dict, dict]:
     """Evaluate ``prober`` in ``env`` (MJX) at every point of ``axes``; returns (summary, arrays), the
@@ -138,10 +177,11 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
     from mjx_isli.rollout import make_runner, summarise
     from mjx_isli.stats import discordant, mcnemar_exact
 
-    if env.backend != "mjx":
-        raise ValueError(f"--backend={env.backend!r} has no physical parameter to sweep (the point mass "
-                         "follows eqs 1-2 exactly); sweep --backend mjx (with --transfer for a point-mass "
-                         "prober)")
+    physical = [a for a in axes if a in PHYSICAL_AXES]
+    if physical and env.backend != "mjx":
+        raise ValueError(f"--axis {physical[0]}: --backend={env.backend!r} has no physical parameter to "
+                         "sweep (the point mass follows eqs 1-2 exactly); sweep --backend mjx (with "
+                         "--transfer for a point-mass prober), or sweep the loop's fields")
     if env.randomised:
         raise ValueError(f"--set randomise.{sorted(env.cfg.randomise.physical)[0]}: a sweep sets every "
                          "point's physics itself; sweep the axes with --axis instead")
@@ -151,18 +191,23 @@ def sweep(env, prober, axes: dict[str, list[float]], episodes: int, seed: int = 
                          "mjx.robot=wheels (the planar robot has none)")
     nominal = nominal_values(env.cfg)
     points = grid_points(axes, nominal)
-    per_call, calls = plan(len(points), episodes, max_batch)
+    groups = loop_groups(points, axes)
+    per_call, calls = schedule(axes, episodes, max_batch)
     draws = episode_draws(seed, episodes, env.n_agents + 1)
-    runner = make_runner(env, prober, chunk=chunk)
     key = jax.random.PRNGKey(seed)
-    results = []
+    results: list[dict | None] = [None] * len(points)
     start = time.perf_counter()
-    for c in range(calls):
-        batch = points[c * per_call:(c + 1) * per_call]
-        padded = batch + [batch[-1]] * (per_call - len(batch))  # the last call keeps the compiled shape
-        out = runner(key, episodes, progress=progress, params=point_params(padded, draws))
-        for i in range(len(batch)):
-            results.append({k: v[i * episodes:(i + 1) * episodes] for k, v in out.items()})
+    for members in groups.values():
+        runner = make_runner(loop_env(env, points[members[0]]), prober, chunk=chunk)
+        if not physical:  # the scenario's physics: one point, the runner's own reset
+            results[members[0]] = runner(key, episodes, progress=progress)
+            continue
+        for c in range(-(-len(members) // per_call)):
+            batch = [points[i] for i in members[c * per_call:(c + 1) * per_call]]
+            padded = batch + [batch[-1]] * (per_call - len(batch))  # the last call keeps the compiled shape
+            out = runner(key, episodes, progress=progress, params=point_params(padded, draws))
+            for j, i in enumerate(members[c * per_call:(c + 1) * per_call]):
+                results[i] = {k: v[j * episodes:(j + 1) * episodes] for k, v in out.items()}
     wall = time.perf_counter() - start
     ctrl_dt = env.cfg.episode.ctrl_dt
     home = next((i for i, p in enumerate(points) if p == nominal), None)

@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import re
 import shlex
 
 import jax
@@ -28,9 +29,11 @@ EPISODES = 3
     ("mass_spread=1.0", "--axis mass_spread=1.0 is invalid: must be >= 0.0 and < 1.0"),
     ("floor_friction=nan", "--axis floor_friction=nan is invalid"),
     ("motor_gain=1,1", "--axis motor_gain='1,1' repeats a value"),
+    ("obs_latency=0,1.5", "--axis obs_latency=1.5 is invalid: must be an integer in [0, 10]"),
+    ("dropout=1", "--axis dropout=1.0 is invalid: must be a number in [0.0, 1.0)"),
 ])
 def test_a_bad_axis_is_refused_naming_it(item, field):
-    with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("(", r"\(")):
+    with pytest.raises(ValueError, match=re.escape(field)):
         sweep.parse_axes([item])
 
 
@@ -185,3 +188,25 @@ def test_a_wheels_sweep_runs_and_grip_changes_the_episodes(tmp_path):
     assert nominal["nominal"] and slick["params"]["floor_friction"] == 0.02
     # at mu 0.02 the traction limit (about 0.14 m/s^2) is below what the controllers ask: other episodes
     assert slick["final_distance_mean"] != pytest.approx(nominal["final_distance_mean"], rel=1e-3)
+
+
+def test_a_loop_sweep_runs_the_point_masses_on_the_same_episodes():
+    """Loop axes need no physical parameter; the nominal point is isli eval's episodes, bit for bit, and
+    every point runs the same starts and leaders."""
+    env = make_env(default_config(**{"episode.length": 32}))
+    prober = make_baseline("oracle", env.cfg)
+    axes = sweep.parse_axes(["obs_latency=0,2", "position_noise=0,0.02"])
+    assert sweep.schedule(axes, EPISODES, 16_384) == (1, 4)  # one compiled evaluation a loop point
+    summary, arrays = sweep.sweep(env, prober, axes, EPISODES, seed=5)
+    assert [p["params"]["obs_latency"] for p in summary["points"]] == [0, 0, 2, 2]
+    assert [p["nominal"] for p in summary["points"]] == [True, False, False, False]
+    reference = make_runner(env, prober)(jax.random.PRNGKey(5), EPISODES)
+    np.testing.assert_array_equal(arrays["return"][0], reference["return"])
+    assert np.all(arrays["leader"] == reference["leader"][None])
+    assert not np.array_equal(arrays["return"][3], reference["return"])  # the loop changes the episodes
+
+
+def test_a_physical_axis_on_the_point_masses_is_refused():
+    env = make_env(default_config(**{"episode.length": 32}))
+    with pytest.raises(ValueError, match="--axis mass: --backend='pointmass' has no physical parameter"):
+        sweep.sweep(env, make_baseline("oracle", env.cfg), sweep.parse_axes(["mass=0.7,0.9"]), EPISODES)

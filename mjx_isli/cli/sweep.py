@@ -22,7 +22,7 @@ from mjx_isli.cli.args import (
     scenario_from_args,
     start_distributed,
 )
-from mjx_isli.config import PHYSICAL_AXES, axis_bound
+from mjx_isli.config import LOOP_AXES, PHYSICAL_AXES, axis_bound, loop_bound
 from mjx_isli.env import make_env
 
 
@@ -34,7 +34,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--axis", action="append", metavar="NAME=V1,V2,...",
                    help="a swept parameter and its values; repeat for a grid. NAME: " + "; ".join(
                        f"{name} ({meaning}, {axis_bound(name)[0]})"
-                       for name, (*_, meaning) in PHYSICAL_AXES.items()))
+                       for name, (*_, meaning) in PHYSICAL_AXES.items())
+                   + "; the loop's fields (docs/LOOP.md, on either backend): " + "; ".join(
+                       f"{name} ({loop_bound(name)[0]})" for name in LOOP_AXES))
     add_episode_args(p, 1000, "episodes per grid point", "directory for sweep.json, sweep.npz and sweep.png")
     p.add_argument("--max-batch", type=int, default=16_384, help="envs per batched call (points x episodes)")
     p.set_defaults(func=run)
@@ -45,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     axes = sweep.parse_axes(args.axis)  # before any JAX work: bad input fails at once
     check_out(args.out, "folder")
     n_points = math.prod(len(v) for v in axes.values())
-    _, calls = sweep.plan(n_points, args.episodes, args.max_batch)
+    _, calls = sweep.schedule(axes, args.episodes, args.max_batch)
     start_distributed(args)
     lead = jax.process_index() == 0
     if args.backend is None:
