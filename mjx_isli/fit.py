@@ -20,12 +20,15 @@ a parameter the log does not excite shows as a large or infinite error (a fricti
 the commands never reach), which is how the fit says what the log cannot tell.
 
 Log files: NPZ with arrays ``t`` (T,), ``positions`` (T, R, 2) and ``commands`` (T, R, 2); or CSV with
-the header ``t,robot,x,y,ax,ay`` and one row per time and robot. ``write_log`` writes both forms.
+the header ``t,robot,x,y,ax,ay`` and one row per time and robot (``write_log`` writes both forms); or a
+rosbag2 folder of PoseStamped and AccelStamped topics per robot, resampled to the control step
+(mjx_isli/rosbag.py).
 """
 
 from __future__ import annotations
 
 import csv
+import os
 from typing import Any
 
 import jax
@@ -65,11 +68,15 @@ def _fail(path: str, what: str) -> None:
 
 
 def read_log(path: str, ctrl_dt: float) -> dict[str, np.ndarray]:
-    """The log at ``path`` (.npz or .csv) as {"t" (T,), "positions" (T, R, 2), "commands" (T, R, 2)},
-    float64; ValueError naming the file and what is wrong: a missing array or column, unequal lengths,
-    time that does not advance by ``ctrl_dt`` (the env's control step) at every step, non-finite values,
-    fewer than 3 steps or 2 robots."""
-    if path.endswith(".npz"):
+    """The log at ``path`` (.npz, .csv or a rosbag2 folder) as {"t" (T,), "positions" (T, R, 2),
+    "commands" (T, R, 2)}, float64; ValueError naming the file and what is wrong: a missing array or
+    column, unequal lengths, time that does not advance by ``ctrl_dt`` (the env's control step) at every
+    step, non-finite values, fewer than 3 steps or 2 robots."""
+    if os.path.isdir(path):  # a rosbag2 folder (mjx_isli/rosbag.py)
+        from mjx_isli import rosbag
+
+        log = rosbag.read_bag(path, ctrl_dt)
+    elif path.endswith(".npz"):
         with np.load(path) as f:
             missing = [k for k in ("t", "positions", "commands") if k not in f.files]
             if missing:
@@ -78,7 +85,7 @@ def read_log(path: str, ctrl_dt: float) -> dict[str, np.ndarray]:
     elif path.endswith(".csv"):
         log = _read_csv(path)
     else:
-        _fail(path, "unknown format: expected .npz or .csv")
+        _fail(path, "unknown format: expected .npz, .csv or a rosbag2 folder")
     t, pos, cmd = log["t"], log["positions"], log["commands"]
     if t.ndim != 1 or pos.ndim != 3 or pos.shape[-1] != 2 or cmd.shape != pos.shape:
         _fail(path, f"shapes t {t.shape}, positions {pos.shape}, commands {cmd.shape}: expected (T,), "

@@ -133,3 +133,24 @@ def test_known_parameters_are_recovered_from_a_simulated_noisy_log(tmp_path, cap
     assert result["rms_error_m"] < 0.004 < result["rms_error_at_nominal_m"]
     assert result["argv"][:2] == ["isli", "fit"] and result["log"] == "run.csv"
     assert "latency: 2 control steps" in capsys.readouterr().out
+
+
+def test_a_rosbag2_log_reads_back_at_the_control_step(tmp_path):
+    """Fixes at 100 Hz, as a motion-capture system stamps them, and a command that changes every control
+    step: resampled at ctrl_dt, the positions interpolated, each command held from its stamp."""
+    from mjx_isli import rosbag
+
+    t = np.arange(101) * 0.01
+    positions = np.stack([np.stack([t, 2 * t], -1), np.stack([-t, t ** 2], -1)], 1)  # (101, 2, 2)
+    per_step = np.random.default_rng(0).normal(size=(21, 2, 2))
+    commands = per_step[np.floor(t / DT + 1e-9).astype(int)]
+    bag = str(tmp_path / "run")
+    rosbag.write_bag(bag, t, positions, commands)
+    log = fit.read_log(bag, DT)
+    np.testing.assert_allclose(log["t"], np.arange(21) * DT, atol=1e-9)
+    np.testing.assert_allclose(log["positions"], positions[::5], atol=1e-9)
+    np.testing.assert_allclose(log["commands"], per_step, atol=1e-12)
+    other = str(tmp_path / "other")
+    rosbag.write_bag(other, t, positions, commands, command_topic="/robot{i}/cmd_vel")
+    with pytest.raises(ValueError, match=r"robots \[0, 1\] have poses .* but robots \[\] have commands"):
+        fit.read_log(other, DT)
