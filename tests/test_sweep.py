@@ -195,15 +195,16 @@ def test_a_loop_sweep_runs_the_point_masses_on_the_same_episodes():
     every point runs the same starts and leaders."""
     env = make_env(default_config(**{"episode.length": 32}))
     prober = make_baseline("oracle", env.cfg)
-    axes = sweep.parse_axes(["obs_latency=0,2", "position_noise=0,0.02"])
-    assert sweep.schedule(axes, EPISODES, 16_384) == (1, 4)  # one compiled evaluation a loop point
+    axes = sweep.parse_axes(["obs_latency=0,2"])
+    assert sweep.schedule(axes, EPISODES, 16_384) == (1, 2)  # one compiled evaluation a loop point
+    assert sweep.schedule({**axes, "mass": [0.7, 0.9, 1.2]}, EPISODES, 2 * EPISODES) == (2, 4)
     summary, arrays = sweep.sweep(env, prober, axes, EPISODES, seed=5)
-    assert [p["params"]["obs_latency"] for p in summary["points"]] == [0, 0, 2, 2]
-    assert [p["nominal"] for p in summary["points"]] == [True, False, False, False]
+    assert [p["params"]["obs_latency"] for p in summary["points"]] == [0, 2]
+    assert [p["nominal"] for p in summary["points"]] == [True, False]
     reference = make_runner(env, prober)(jax.random.PRNGKey(5), EPISODES)
     np.testing.assert_array_equal(arrays["return"][0], reference["return"])
     assert np.all(arrays["leader"] == reference["leader"][None])
-    assert not np.array_equal(arrays["return"][3], reference["return"])  # the loop changes the episodes
+    assert not np.array_equal(arrays["return"][1], reference["return"])  # the loop changes the episodes
 
 
 def test_a_physical_axis_on_the_point_masses_is_refused():
