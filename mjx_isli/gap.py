@@ -10,7 +10,8 @@ median time to identification (misses counted as never) beside the nominal one.
 The conditions are the ones a deployment meets first (the paper's loop: 10 Hz under motion capture
 through ROS 2, section IV); ``CONDITIONS`` says what each sets. "latency k" is k control steps of
 end-to-end delay split between sensing and actuation (obs k // 2, act k - k // 2), because a ROS 2 loop
-delays both (the fix's transport to the node, the command's to the robot).
+delays both (the fix's transport to the node, the command's to the robot). An ``isli fit`` result adds
+the column "fitted" (``fitted_condition``): the robots as the fit found them.
 """
 
 from __future__ import annotations
@@ -37,13 +38,32 @@ CONDITIONS: dict[str, dict[str, Any]] = {
 }
 
 
-def parse_conditions(names: str | None) -> list[str]:
-    """``--conditions a,b,...`` -> names (all of CONDITIONS if None); "nominal" is always run first."""
-    chosen = list(CONDITIONS) if names is None else [c.strip() for c in names.split(",") if c.strip()]
-    unknown = [c for c in chosen if c not in CONDITIONS]
+def parse_conditions(names: str | None, table: dict[str, dict] | None = None) -> list[str]:
+    """``--conditions a,b,...`` -> names (all of ``table``, CONDITIONS by default, if None); "nominal" is
+    always run first."""
+    table = CONDITIONS if table is None else table
+    chosen = list(table) if names is None else [c.strip() for c in names.split(",") if c.strip()]
+    unknown = [c for c in chosen if c not in table]
     if unknown or not chosen:
-        raise ValueError(f"--conditions {names!r}: unknown condition(s) {unknown}; valid: {list(CONDITIONS)}")
+        raise ValueError(f"--conditions {names!r}: unknown condition(s) {unknown}; valid: {list(table)}")
     return ["nominal", *[c for c in dict.fromkeys(chosen) if c != "nominal"]]
+
+
+def fitted_condition(result: dict[str, Any]) -> dict[str, Any]:
+    """The "fitted" condition of an ``isli fit`` result (fit.json): its actuation latency as
+    ``loop.act_latency`` and each physical parameter as a ``randomise`` range of that one value, the true
+    physics while the controllers keep assuming the scenario's (as domain randomisation does); the
+    physical ones need the MJX backend."""
+    fitted = result.get("fitted")
+    if not isinstance(fitted, dict) or not fitted:
+        raise ValueError("--fitted: not an isli fit result (no 'fitted' values)")
+    out: dict[str, Any] = {}
+    for name, value in fitted.items():
+        if name == "latency":
+            out["loop.act_latency"] = int(value)
+        else:
+            out[f"randomise.{name}"] = [float(value), float(value)]
+    return out
 
 
 def cell(summary: dict, result: dict, nominal: dict | None) -> dict:
@@ -65,7 +85,7 @@ def cell(summary: dict, result: dict, nominal: dict | None) -> dict:
 
 
 def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episodes: int, seed: int = 0,
-           chunk: int = 64, progress=None) -> tuple[dict, dict]:
+           chunk: int = 64, progress=None, table: dict[str, dict] | None = None) -> tuple[dict, dict]:
     """Evaluate every prober (a baseline's name, else a checkpoint path; a checkpoint of the other
     backend runs with --transfer's leave) under every condition over ``episodes`` episodes of ``seed``:
     (summary with its "rows", arrays "identified" and "time_to_identification" of shape (probers,
@@ -74,14 +94,20 @@ def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episode
     from mjx_isli.env import make_env
     from mjx_isli.evaluate import make_prober
 
-    conditions = parse_conditions(",".join(conditions))
+    table = CONDITIONS if table is None else table
+    conditions = parse_conditions(",".join(conditions), table)
+    for name in conditions:  # every condition's scenario, checked before the first cell runs
+        physical = cfg.with_overrides(table[name]).randomise.physical
+        if physical and backend != "mjx":
+            raise ValueError(f"condition {name}: randomise.{sorted(physical)[0]} is a physical parameter of "
+                             "the MJX robots: run it with --backend mjx")
     rows, hits, ttis = [], [], []
     for spec in probers:
         policy, checkpoint = (spec, None) if spec in BASELINES else (None, spec)
         transfer = checkpoint is not None and _backend_of(checkpoint) != backend
         cells, nominal, row_hits, row_ttis = {}, None, [], []
         for name in conditions:
-            env = make_env(cfg.with_overrides(CONDITIONS[name]), backend=backend)
+            env = make_env(cfg.with_overrides(table[name]), backend=backend)
             prober = make_prober(env, policy, checkpoint, transfer=transfer)
             summary, result = _evaluate(env, prober, episodes, seed, chunk, progress)
             cells[name] = cell(summary, result, nominal)
@@ -91,7 +117,7 @@ def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episode
         rows.append({"prober": prober.name, "source": spec, "transfer": transfer, "cells": cells})
         hits.append(row_hits)
         ttis.append(row_ttis)
-    summary = {"conditions": conditions, "condition_overrides": {c: CONDITIONS[c] for c in conditions},
+    summary = {"conditions": conditions, "condition_overrides": {c: table[c] for c in conditions},
                "backend": backend, "n_agents": cfg.swarm.n_agents, "episodes": episodes, "seed": seed,
                "rows": rows}
     arrays = {"identified": np.asarray(hits, bool), "time_to_identification": np.asarray(ttis)}

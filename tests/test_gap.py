@@ -38,21 +38,36 @@ def test_a_cell_is_paired_against_the_nominal_episodes():
 
 @pytest.mark.slow
 def test_the_command_writes_the_matrix_with_its_record(tmp_path, capsys):
-    out = tmp_path / "gap"
+    out, fitted = tmp_path / "gap", tmp_path / "fit.json"
+    fitted.write_text(json.dumps({"fitted": {"latency": 2}}))  # an isli fit result of the latency alone
     rc = main(["gap", "--prober", "oracle", "--prober", "random", "--conditions", "latency2,dropout10",
-               "--episodes", "6", "--set", "episode.length=64", "--out", str(out), "--no-progress"])
+               "--fitted", str(fitted), "--episodes", "6", "--set", "episode.length=64", "--out", str(out),
+               "--no-progress"])
     assert rc == 0
     summary = json.loads((out / "gap.json").read_text())
-    assert summary["conditions"] == ["nominal", "latency2", "dropout10"]
+    assert summary["conditions"] == ["nominal", "latency2", "dropout10", "fitted"]
+    assert summary["condition_overrides"]["fitted"] == {"loop.act_latency": 2}
     assert [r["source"] for r in summary["rows"]] == ["oracle", "random"]
     assert summary["argv"][:2] == ["isli", "gap"] and "code" in summary and "device" in summary
     oracle = summary["rows"][0]["cells"]
     assert oracle["latency2"]["only_nominal"] + oracle["latency2"]["only_here"] <= 6
     arrays = np.load(out / "gap.npz")
-    assert arrays["identified"].shape == (2, 3, 6)
+    assert arrays["identified"].shape == (2, 4, 6)
     assert (out / "gap.png").stat().st_size > 0
     table = capsys.readouterr().out
-    assert table.startswith("| prober | nominal | latency2 | dropout10 |") and "| random |" in table
+    assert table.startswith("| prober | nominal | latency2 | dropout10 | fitted |") and "| random |" in table
+
+
+def test_a_fit_result_becomes_the_fitted_condition_and_its_physics_needs_mjx():
+    result = {"fitted": {"floor_friction": 0.1, "motor_gain": 0.8, "latency": 2}}
+    fitted = gap.fitted_condition(result)
+    assert fitted == {"randomise.floor_friction": [0.1, 0.1], "randomise.motor_gain": [0.8, 0.8],
+                      "loop.act_latency": 2}
+    table = {**gap.CONDITIONS, "fitted": fitted}
+    with pytest.raises(ValueError, match="condition fitted: randomise.floor_friction .* --backend mjx"):
+        gap.matrix(default_config(), "pointmass", ["oracle"], ["fitted"], 2, table=table)
+    with pytest.raises(ValueError, match="not an isli fit result"):
+        gap.fitted_condition({"parameters": []})
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 from typing import Any
 
@@ -24,6 +25,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="the columns (default: all; nominal always runs first): " + "; ".join(
                        f"{name} ({', '.join(f'{k}={v}' for k, v in o.items()) or 'the ideal loop'})"
                        for name, o in gap.CONDITIONS.items()))
+    p.add_argument("--fitted", metavar="FIT.json",
+                   help="an isli fit result: adds the column 'fitted', its latency and physical parameters "
+                        "(the physical ones need --backend mjx)")
     p.add_argument("--episodes", type=int, default=500, help="episodes per cell (the same in every cell)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="directory for gap.json, gap.npz and gap.png")
@@ -36,7 +40,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from mjx_isli.config import from_dict
 
-    conditions = gap.parse_conditions(args.conditions)  # before any JAX work: bad input fails at once
+    table = dict(gap.CONDITIONS)
+    if args.fitted:
+        with open(args.fitted) as f:
+            try:
+                table["fitted"] = gap.fitted_condition(json.load(f))
+            except json.JSONDecodeError as e:
+                raise ValueError(f"--fitted {args.fitted}: not JSON ({e})") from None
+    conditions = gap.parse_conditions(args.conditions, table)  # before any JAX work: bad input fails at once
+    if args.fitted and "fitted" not in conditions:
+        conditions.append("fitted")
     check_out(args.out, "folder")
     overrides = parse_overrides(args.set)
     loop_keys = [k for k in overrides if k.startswith(("loop.", "randomise."))]
@@ -51,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     with progress_bar(cells * cfg.episode.length, f"gap: {cells} cells x{args.episodes}",
                       not args.no_progress) as bar:
         summary, arrays = gap.matrix(cfg, backend, args.prober, conditions, args.episodes, args.seed,
-                                     args.chunk, progress=bar.update)
+                                     args.chunk, progress=bar.update, table=table)
     summary.update(overrides=list(args.set or []), **creation_record(args))
     table = gap.format_table(summary)
     if args.out:
