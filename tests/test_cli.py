@@ -132,6 +132,7 @@ def test_eval_runs_on_the_wheels_robot(tmp_path, capsys):
     assert summary["episodes"] == 2
 
 
+@pytest.mark.slow
 def test_eval_prints_a_short_summary_and_json_with_the_flag(tmp_path, capsys):
     """isli eval: a few lines with the accuracy and where summary.json went; --json: the summary as JSON."""
     from mjx_isli.cli.eval import human_summary

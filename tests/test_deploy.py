@@ -444,6 +444,7 @@ def test_bench_latency_reports_the_numpy_policy():
     assert "flatten_n6, numpy deploy (cpu)" in bench.table(doc)
 
 
+@pytest.mark.slow
 def test_bench_latency_of_an_attention_pooled_policy_at_another_n():
     from mjx_isli import bench
 

@@ -133,6 +133,7 @@ def _run_random(env, keys, length):
     return jax.jit(jax.vmap(episode))(keys)
 
 
+@pytest.mark.slow
 def test_1000_random_episodes_stay_finite_and_inside(env):
     ok, pos = _run_random(env, jax.random.split(jax.random.PRNGKey(8), 1000), env.cfg.episode.length)
     assert bool(jnp.all(ok))

@@ -134,6 +134,7 @@ def test_per_robot_spreads_scale_speed_clips_and_gains():
     np.testing.assert_allclose(velocities(states)[1, N], p.gain[N] * first_ideal, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_ranges_draw_each_episode_its_own_loop_under_vmap():
     cfg = default_config(N, **{"randomise.obs_latency": [0, 3], "randomise.control_period": [1, 2],
                                "randomise.position_noise": [0.0, 0.03]})

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjx_isli.networks.actor_critic import init_params, make_network
 from mjx_isli.ppo.config import preset
@@ -10,6 +11,7 @@ from mjx_isli.ppo.cue_env import CueEnv
 from mjx_isli.ppo.prober import NetworkProber
 
 
+@pytest.mark.slow
 def test_memory_cleared_every_step_ignores_the_carry(repo_script):
     ablation = repo_script("eval/memory_ablation.py")
     env = CueEnv()

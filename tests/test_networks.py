@@ -103,6 +103,7 @@ def _sequence_vs_step(net, params, seed):
     return dist, value, dist_s, value_s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("memory,mode,pooling", [(True, "discrete", "flatten"),
                                                  (True, "continuous", "flatten"),
                                                  (False, "discrete", "flatten"),

@@ -52,6 +52,7 @@ def test_loss_at_the_acting_parameters(setup):
     assert np.isfinite(float(loss))
 
 
+@pytest.mark.slow
 def test_loss_gradient_is_finite_and_reaches_every_part(setup):
     trainer, runner, _, batch = setup
     grads, _ = jax.jit(jax.grad(lambda p, b: ppo_loss(p, trainer.network, b, SMOKE), has_aux=True))(

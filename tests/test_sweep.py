@@ -190,6 +190,7 @@ def test_a_wheels_sweep_runs_and_grip_changes_the_episodes(tmp_path):
     assert slick["final_distance_mean"] != pytest.approx(nominal["final_distance_mean"], rel=1e-3)
 
 
+@pytest.mark.slow
 def test_a_loop_sweep_runs_the_point_masses_on_the_same_episodes():
     """Loop axes need no physical parameter; the nominal point is isli eval's episodes, bit for bit, and
     every point runs the same starts and leaders."""
