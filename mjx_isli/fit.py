@@ -224,7 +224,11 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
     best = np.asarray(result.x, np.float64)
     fitted = {n: (int(round(v)) if n == "latency" else float(v)) for n, v in zip(names, best, strict=True)}
     errors = _standard_errors(residuals, best, len(continuous))
-    rms_nominal = float(np.sqrt(objective(np.array([[_nominal(cfg, n)] for n in names], np.float64))[0]))
+    # the nominal parameters as a whole population, the batch shape the search compiled for (scipy's
+    # population: max(5, popsize x parameters)), so that their error costs no second compile
+    nominal = np.array([_nominal(cfg, n) for n in names], np.float64)
+    probe = np.repeat(nominal[:, None], max(5, popsize * len(names)), axis=1)
+    rms_nominal = float(np.sqrt(objective(probe)[0]))
     return {
         "parameters": names, "fitted": fitted,
         "standard_error": {n: e for n, e in zip(continuous, errors, strict=True)},
@@ -238,10 +242,10 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
 
 
 def _nominal(cfg: ScenarioConfig, name: str) -> float:
-    """The scenario's value of parameter ``name``."""
-    return {"floor_friction": cfg.mjx.floor_friction, "mass": cfg.mjx.robot_mass, "motor_gain": 1.0,
-            "roller_friction": cfg.mjx.wheels.roller_friction, "stall_torque": cfg.mjx.wheels.stall_torque,
-            "latency": 0}[name]
+    """The scenario's value of parameter ``name`` (``sweep.nominal_values``; latency 0)."""
+    from mjx_isli.sweep import nominal_values
+
+    return 0 if name == "latency" else nominal_values(cfg)[name]
 
 
 def _standard_errors(residuals, best: np.ndarray, n_continuous: int) -> list[float]:

@@ -92,7 +92,7 @@ def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episode
     conditions, episodes)). Each cell compiles its own evaluation: a condition changes the env."""
     from mjx_isli.baselines import BASELINES
     from mjx_isli.env import make_env
-    from mjx_isli.evaluate import make_prober
+    from mjx_isli.evaluate import evaluate, make_prober
 
     table = CONDITIONS if table is None else table
     conditions = parse_conditions(",".join(conditions), table)
@@ -109,7 +109,7 @@ def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episode
         for name in conditions:
             env = make_env(cfg.with_overrides(table[name]), backend=backend)
             prober = make_prober(env, policy, checkpoint, transfer=transfer)
-            summary, result = _evaluate(env, prober, episodes, seed, chunk, progress)
+            summary, result = evaluate(env, prober, episodes, seed, chunk, progress=progress)
             cells[name] = cell(summary, result, nominal)
             nominal = nominal or result
             row_hits.append(result["identified"])
@@ -130,12 +130,6 @@ def _backend_of(checkpoint: str) -> str:
     return load_meta(require_checkpoint(checkpoint))["backend"]
 
 
-def _evaluate(env, prober, episodes: int, seed: int, chunk: int, progress) -> tuple[dict, dict]:
-    from mjx_isli.evaluate import evaluate
-
-    return evaluate(env, prober, episodes, seed, chunk, progress=progress)
-
-
 def format_table(summary: dict) -> str:
     """The matrix as a Markdown table: a row per prober, a column per condition, each cell accuracy
     [95% interval] and, off nominal, the change with its McNemar p-value."""
@@ -153,7 +147,3 @@ def format_table(summary: dict) -> str:
         lines.append(f"| {row['source']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
-
-def accuracy_matrix(summary: dict) -> np.ndarray:
-    """(probers, conditions) accuracies, for the heatmap."""
-    return np.array([[row["cells"][c]["accuracy"] for c in summary["conditions"]] for row in summary["rows"]])

@@ -22,12 +22,13 @@ MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a seed in uint32's range
 
 def check_flags(args: argparse.Namespace) -> None:
     """ValueError naming the flag of a value that no command can use, before any work: --seed outside
-    [0, MAX_SEED], a count below 1 (--episodes, --max-batch, --steps), a rate that is not a
-    finite number > 0 (--speed, --fps) or a budget that is not one >= 0 (--max-minutes, --max-seconds)."""
+    [0, MAX_SEED], a count below 1 (--episodes, --max-batch, --steps, --popsize, --maxiter), a rate that
+    is not a finite number > 0 (--speed, --fps) or a budget that is not one >= 0 (--max-minutes,
+    --max-seconds)."""
     seed = getattr(args, "seed", None)
     if seed is not None and not 0 <= seed <= MAX_SEED:
         raise ValueError(f"--seed={seed} is invalid: must be an integer in [0, {MAX_SEED}]")
-    for name in ("episodes", "max_batch", "steps"):  # --chunk: rollout.make_runner checks it
+    for name in ("episodes", "max_batch", "steps", "popsize", "maxiter"):  # --chunk: make_runner checks it
         value = getattr(args, name, None)
         if value is not None and value < 1:
             raise ValueError(f"--{name.replace('_', '-')}={value} is invalid: must be an integer >= 1")

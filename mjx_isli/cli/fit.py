@@ -55,9 +55,6 @@ def run(args: argparse.Namespace) -> int:
     cfg = from_dict(parse_overrides(args.set))
     names = fit.check_names([n.strip() for n in args.params.split(",") if n.strip()], cfg.mjx.robot)
     bounds = parse_bounds(args.bounds)
-    for flag in ("popsize", "maxiter"):
-        if getattr(args, flag) < 1:
-            raise ValueError(f"--{flag}={getattr(args, flag)} is invalid: must be an integer >= 1")
     check_out(args.out, "file")
     log = fit.read_log(args.log, cfg.episode.ctrl_dt)  # before anything compiles
     result = fit.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter)

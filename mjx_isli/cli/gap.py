@@ -11,7 +11,14 @@ import numpy as np
 
 from mjx_isli import gap
 from mjx_isli.atomic import atomic_write, write_json
-from mjx_isli.cli.args import add_scenario_args, check_out, creation_record, parse_overrides, progress_bar
+from mjx_isli.cli.args import (
+    add_scenario_args,
+    check_out,
+    creation_record,
+    parse_overrides,
+    progress_bar,
+    scenario_from_args,
+)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -38,8 +45,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mjx_isli.config import from_dict
-
     table = dict(gap.CONDITIONS)
     if args.fitted:
         with open(args.fitted) as f:
@@ -51,22 +56,19 @@ def run(args: argparse.Namespace) -> int:
     if args.fitted and "fitted" not in conditions:
         conditions.append("fitted")
     check_out(args.out, "folder")
-    overrides = parse_overrides(args.set)
-    loop_keys = [k for k in overrides if k.startswith(("loop.", "randomise."))]
+    loop_keys = [k for k in parse_overrides(args.set) if k.startswith(("loop.", "randomise."))]
     if loop_keys:
         raise ValueError(f"--set {loop_keys[0]}: the conditions set the loop; give the scenario's other "
                          "fields only")
-    if args.leader is not None:
-        overrides["swarm.leader"] = args.leader
-    backend = args.backend or "pointmass"
-    cfg = from_dict({"swarm.n_agents": args.n or 6, **overrides})
+    cfg = scenario_from_args(args)  # N 6 and the point masses unless given (no checkpoint to take them from)
+    backend = args.backend
     cells = len(args.prober) * len(conditions)
     with progress_bar(cells * cfg.episode.length, f"gap: {cells} cells x{args.episodes}",
                       not args.no_progress) as bar:
         summary, arrays = gap.matrix(cfg, backend, args.prober, conditions, args.episodes, args.seed,
                                      args.chunk, progress=bar.update, table=table)
     summary.update(overrides=list(args.set or []), **creation_record(args))
-    table = gap.format_table(summary)
+    text = gap.format_table(summary)
     if args.out:
         from mjx_isli import plots
 
@@ -76,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                      binary=True)
         plots.gap_heatmap(summary, os.path.join(args.out, "gap.png"),
                           f"{backend}, N={summary['n_agents']}, {args.episodes} episodes a cell")
-    print(table)
+    print(text)
     if args.out:
         print(f"wrote {os.path.join(args.out, 'gap.json')}")
     return 0
