@@ -88,8 +88,10 @@ def _pooling(net: dict) -> str:
         return ""
     detail = f"{net['n_queries']} queries, {net['n_heads']} heads, width {net['token_dim']}: fits every N"
     if pooling == "relational":
+        head = (f"; a supervised leader head, {net['evidence_dim']} evidence channels per agent"
+                if net.get("leader_head") else "")
         return (f", relational pooling over the agents ({net['relation_blocks']} self-attention blocks among "
-                f"them, their motion since the last step; {detail})")
+                f"them, their motion since the last step; {detail}){head}")
     return f", attention pooling over the agents ({detail})"
 
 

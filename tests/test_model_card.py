@@ -100,6 +100,10 @@ def test_a_card_names_attention_pooling_and_a_source_of_another_swarm_size(repo_
     net = {"pooling": "attention", "n_queries": 8, "n_heads": 4, "token_dim": 64}
     assert "attention pooling over the agents (8 queries, 4 heads, width 64: fits every N)" in (
         model_card._pooling(net))
+    rel = dict(net, pooling="relational", relation_blocks=2)
+    assert "leader head" not in model_card._pooling(rel)
+    assert "; a supervised leader head, 32 evidence channels per agent" in model_card._pooling(
+        dict(rel, leader_head=True, evidence_dim=32))
     source = {"checkpoint": "models/a", "backend": "pointmass", "n_agents": 10, "env_steps": 7,
               "steps_before": 0}
     meta = {"n_agents": 30, "env_steps": 5, "init_from": source}

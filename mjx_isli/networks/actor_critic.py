@@ -6,6 +6,11 @@ before the pooling (``pooling="relational"``: agent tokens that also carry each 
 the last step); the last two make the parameters independent of the swarm size N. The relational
 network's carry holds the previous observation beside the encoder's state (``initial_carry``).
 
+Leader head (``leader_head=True``, relational pooling only; leader_head.py): per-agent evidence with a
+memory of its own and a posterior over which agent leads, trained by cross-entropy on the true leader
+(``ppo.leader_coef``); the actor and critic read the posterior's expected leader position and its largest
+value beside the encoder's output. Its carry adds the evidence (batch, N, C) to the relational pair.
+
 Encoders: the paper's S5 stack (``memory=True``) or, for the ablation "does memory matter", a
 feed-forward stack of the same width and depth with a Dense layer where the SSM was (``memory=False``,
 empty carry). Actor: two independent categorical heads of ``action_bins`` logits (x and y acceleration)
@@ -34,6 +39,7 @@ from flax import struct
 from mjx_isli import observations
 from mjx_isli.config import POOLINGS
 from mjx_isli.networks.embedding import EMBEDDING_INITS, EMBEDDINGS, ObservationEmbedding, grid_side
+from mjx_isli.networks.leader_head import LeaderHead, summary
 from mjx_isli.networks.pooling import AttentionPooling, RelationalPooling
 from mjx_isli.networks.s5 import S5Encoder, s5_initial_carry
 
@@ -55,6 +61,9 @@ class NetworkConfig:
     # journal follow-up's encoder stacks two graph-attention layers (arXiv 2512.18146)
     displacement_scale: float = 0.02  # m per control step, the unit of the displacement features
     # ("relational"): the swarm's speed clip 0.2 m/s x the 0.1 s control period (config.py defaults)
+    leader_head: bool = False  # a supervised per-agent leader estimate that the actor reads (leader_head.py;
+    # needs pooling="relational"); chosen here, from the observer's finding in docs/PPO.md
+    evidence_dim: int = 32  # C, evidence channels per agent of the leader head; chosen here
     d_model: int = 256  # H, encoder width; chosen here so that the policy has the paper's ~1.1 M params
     ssm_size: int = 256  # P, S5 state size; paper n_p = 256 (conjugate symmetry stores P/2 complex)
     ssm_blocks: int = 8  # J, HiPPO blocks of the initial state matrix; chosen here (S5 uses 1-16)
@@ -79,13 +88,18 @@ def validate_network(cfg: NetworkConfig) -> None:
     if cfg.pooling not in POOLINGS:
         raise ValueError(f"network.pooling={cfg.pooling!r} is invalid: must be one of {POOLINGS}")
     for name in ("n_buckets", "embed_dim", "d_model", "ssm_size", "ssm_blocks", "n_layers", "token_dim",
-                 "n_queries", "n_heads", "relation_blocks"):
+                 "n_queries", "n_heads", "relation_blocks", "evidence_dim"):
         v = getattr(cfg, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"network.{name}={v!r} is invalid: must be an integer >= 1")
     if not (isinstance(cfg.displacement_scale, (int, float)) and cfg.displacement_scale > 0):
         raise ValueError(f"network.displacement_scale={cfg.displacement_scale!r} is invalid: must be a "
                          "number > 0 (m per control step)")
+    if not isinstance(cfg.leader_head, bool):
+        raise ValueError(f"network.leader_head={cfg.leader_head!r} is invalid: must be true or false")
+    if cfg.leader_head and cfg.pooling != "relational":
+        raise ValueError(f"network.leader_head=True needs network.pooling='relational' (its agent tokens), "
+                         f"got {cfg.pooling!r}")
     if cfg.token_dim % cfg.n_heads:
         raise ValueError(f"network.token_dim={cfg.token_dim} is invalid: must be divisible by "
                          f"network.n_heads={cfg.n_heads}")
@@ -239,6 +253,8 @@ class ActorCritic(nn.Module):
         elif c.pooling == "relational":
             self.pool = RelationalPooling(c.token_dim, c.n_queries, c.n_heads, c.relation_blocks,
                                           c.displacement_scale)
+        if c.leader_head:
+            self.leader = LeaderHead(c.evidence_dim, c.token_dim)
         if c.memory:
             self.encoder = S5Encoder(c.d_model, c.ssm_size, c.ssm_blocks, c.n_layers, c.dt_min, c.dt_max)
         else:
@@ -258,40 +274,68 @@ class ActorCritic(nn.Module):
             dist = DiagGaussian(jnp.tanh(a), jnp.broadcast_to(self.log_std, a.shape))
         return dist, self.critic(y)[..., 0]
 
-    def _features(self, obs: jax.Array, prev: jax.Array | None = None) -> jax.Array:
-        """obs (..., 2 (N + 1)), the env's flat layout, and (relational pooling) the observation one step
-        before, the same shape -> the encoder's input (..., F): the embedded rows flattened, or pooled."""
+    def _check(self, obs: jax.Array) -> jax.Array:
+        """obs (..., 2 (N + 1)), the env's flat layout -> its rows (..., N + 1, 2), or ValueError."""
         if obs.shape[-1] != 2 * len(self.obs_low):
             raise ValueError(f"observation of {obs.shape[-1]} values; this network reads the flat layout of "
                              f"{len(self.obs_low)} rows of (x, y), {2 * len(self.obs_low)} values")
-        r = observations.rows(obs)
-        if self.cfg.pooling == "relational":
-            return self.pool(self.embed.rows(r), r, observations.rows(prev))
+        return observations.rows(obs)
+
+    def _features(self, obs: jax.Array) -> jax.Array:
+        """obs (..., 2 (N + 1)) -> the encoder's input (..., F): the embedded rows flattened, or pooled by
+        attention (the relational network takes ``_relational``)."""
+        r = self._check(obs)
         if self.cfg.pooling == "attention":
             return self.pool(self.embed.rows(r))
         return self.embed(r)
 
+    def _relational(self, carry: Any, obs: jax.Array, first: jax.Array, single: bool):
+        """The relational network over a sequence (obs (T, B, 2 (N + 1)), first (T, B)) or, ``single``,
+        one step (obs (B, 2 (N + 1)), first (B,)) -> carry, dist, value, leader logits (..., N) (None
+        without the leader head)."""
+        enc, last, *evidence = carry
+        if single:
+            prev = jnp.where(first[..., None], obs, last)
+        else:
+            prev = jnp.where(first[..., None], obs, jnp.concatenate([last[None], obs[:-1]], axis=0))
+        # (an episode's first step: no motion yet)
+        r = self._check(obs)
+        features, tokens = self.pool(self.embed.rows(r), r, observations.rows(prev))
+        enc, y = (self.encoder.step if single else self.encoder)(enc, features, first)
+        last = obs if single else obs[-1]
+        if not self.cfg.leader_head:
+            return ((enc, last), *self._heads(y), None)
+        if single:
+            ev, logits = self.leader(evidence[0], tokens[None], first[None])
+            logits = logits[0]
+        else:
+            ev, logits = self.leader(evidence[0], tokens, first)
+        dist, value = self._heads(jnp.concatenate([y, summary(logits, r[..., :-1, :])], axis=-1))
+        return (enc, last, ev), dist, value, logits
+
     def __call__(self, carry: Any, obs: jax.Array, first: jax.Array):
         """Over a rollout: carry, obs (T, B, 2 (N + 1)) float32, first (T, B) bool -> carry, dist,
         value (T, B)."""
+        return self.with_leader(carry, obs, first)[:3]
+
+    def with_leader(self, carry: Any, obs: jax.Array, first: jax.Array):
+        """``__call__`` and the leader head's logits (T, B, N) float32 (None without the head)."""
         if self.cfg.pooling != "relational":
             carry, y = self.encoder(carry, self._features(obs), first)
-            return (carry, *self._heads(y))
-        enc, last = carry
-        prev = jnp.concatenate([last[None], obs[:-1]], axis=0)
-        prev = jnp.where(first[..., None], obs, prev)  # an episode's first step: no motion yet
-        enc, y = self.encoder(enc, self._features(obs, prev), first)
-        return ((enc, obs[-1]), *self._heads(y))
+            return (carry, *self._heads(y), None)
+        return self._relational(carry, obs, first, single=False)
 
     def step(self, carry: Any, obs: jax.Array, first: jax.Array):
         """One step: carry, obs (B, 2 (N + 1)) float32, first (B,) bool -> carry, dist, value (B,)."""
+        return self.step_with_leader(carry, obs, first)[:3]
+
+    def step_with_leader(self, carry: Any, obs: jax.Array, first: jax.Array):
+        """``step`` and the leader head's logits (B, N) float32 (None without the head): its softmax is
+        the learned P(leader = i | the episode's observations so far)."""
         if self.cfg.pooling != "relational":
             carry, y = self.encoder.step(carry, self._features(obs), first)
-            return (carry, *self._heads(y))
-        enc, last = carry
-        prev = jnp.where(first[..., None], obs, last)
-        enc, y = self.encoder.step(enc, self._features(obs, prev), first)
-        return ((enc, obs), *self._heads(y))
+            return (carry, *self._heads(y), None)
+        return self._relational(carry, obs, first, single=True)
 
 
 def make_network(cfg: NetworkConfig, obs_low: np.ndarray, obs_high: np.ndarray, action_mode: str,
@@ -308,13 +352,17 @@ def make_network(cfg: NetworkConfig, obs_low: np.ndarray, obs_high: np.ndarray, 
 def initial_carry(cfg: NetworkConfig, batch_size: int, n_rows: int | None = None) -> Any:
     """Carry at the start of an episode: the S5 encoder's zero states, or () for the feed-forward one;
     with relational pooling, the pair (that, the previous observation (batch_size, 2 n_rows) float32, read
-    only after a first step has replaced it), which needs ``n_rows`` = N + 1."""
+    only after a first step has replaced it), which needs ``n_rows`` = N + 1; with the leader head, the
+    triple (those two, the evidence (batch_size, N, C) float32)."""
     enc = s5_initial_carry(cfg.n_layers, cfg.ssm_size, batch_size) if cfg.memory else ()
     if cfg.pooling == "relational":
         if n_rows is None:
             raise ValueError("network.pooling='relational' carries the previous observation: "
                              "initial_carry needs n_rows (N + 1)")
-        return enc, jnp.zeros((batch_size, 2 * n_rows), jnp.float32)
+        last = jnp.zeros((batch_size, 2 * n_rows), jnp.float32)
+        if cfg.leader_head:
+            return enc, last, jnp.zeros((batch_size, n_rows - 1, cfg.evidence_dim), jnp.float32)
+        return enc, last
     return enc
 
 

@@ -122,7 +122,7 @@ class RelationalPooling(nn.Module):
     """``network.pooling="relational"``: agents as a set with relations among them, then pooled.
 
     (..., N + 1, F) embedded rows, and the raw rows now and one step before (..., N + 1, 2) ->
-    (..., K D + F + 2) float32:
+    ((..., K D + F + 2) float32 features, (..., N, D) float32 agent tokens, which the leader head reads):
 
       1. token per agent: [its embedded row, the prober's, ``motion_features``], a GELU MLP of width D;
       2. ``n_blocks`` ``RelationBlock``s: self-attention among the agents, so that a token carries how
@@ -152,4 +152,4 @@ class RelationalPooling(nn.Module):
             h = RelationBlock(self.token_dim, self.n_heads, name=f"relation_{b}")(h)
         h = nn.LayerNorm(name="norm_out")(h)
         own = (rows[..., -1, :] - prev_rows[..., -1, :]) / np.float32(self.displacement_scale)
-        return jnp.concatenate([pool_tokens(self, h), prober, own], axis=-1)
+        return jnp.concatenate([pool_tokens(self, h), prober, own], axis=-1), h

@@ -42,6 +42,8 @@ class PPOConfig:
     update_epochs: int = 4  # passes over each rollout; precursor
     num_minibatches: int = 32  # minibatches per epoch, split along the env axis (whole sequences); precursor
     ent_coef: float = 0.005  # entropy bonus weight; precursor
+    leader_coef: float = 1.0  # weight of the leader head's cross-entropy (nats) beside the PPO loss, used
+    # only with network.leader_head; chosen here, of the order of the value loss's weight
     vf_coef: float = 0.5  # value-loss weight; precursor
     max_grad_norm: float = 1.0  # global gradient-norm clip; precursor
     adam_eps: float = 1e-5  # Adam epsilon; precursor
@@ -92,7 +94,7 @@ def validate_ppo(cfg: PPOConfig) -> None:
         v = getattr(cfg, name)
         if not isinstance(v, int | float) or not v > 0:
             raise ValueError(f"ppo.{name}={v!r} is invalid: must be a number > 0")
-    for name in ("ent_coef", "vf_coef"):
+    for name in ("ent_coef", "vf_coef", "leader_coef"):
         v = getattr(cfg, name)
         if not isinstance(v, int | float) or v < 0:
             raise ValueError(f"ppo.{name}={v!r} is invalid: must be a number >= 0")

@@ -40,6 +40,8 @@ class Transition:
     episode_return: jax.Array  # (T, B) float32, the finished episode's return, valid where done
     episode_identified: jax.Array  # (T, B) float32, 1 if the finished episode's belief was right
     episode_whole: jax.Array  # (T, B) float32, 1 if the finished episode ran from step 0 (not staggered)
+    leader: jax.Array  # (T, B) int32, the leader of o_t's episode (the leader head's label; -1 for an env
+    # without one, such as the cue task)
 
 
 def act_distribution(dist: Any, temperature: float) -> Any:
@@ -74,6 +76,15 @@ def policy_step(network: ActorCritic, params: Any, carry: Any, obs: jax.Array, f
     return carry, action, dist.log_prob(action), value
 
 
+def episode_leader(env_state: Any) -> jax.Array:
+    """(B,) int32: the leader of each env's current episode, from the ISLI envs' state (``EnvState.leader``),
+    or -1 where the env has none (the cue task of the tests), which the leader loss ignores."""
+    leader = getattr(env_state.pipeline_state, "leader", None)
+    if leader is None:
+        return jnp.full(env_state.reward.shape, -1, jnp.int32)
+    return leader.astype(jnp.int32)
+
+
 def collect_rollout(env: Any, network: ActorCritic, params: Any, state: RolloutState, key: jax.Array,
                     length: int) -> tuple[RolloutState, Transition]:
     """``length`` steps of the sampling policy in the batched env ``env`` (TrainingWrapper API).
@@ -91,7 +102,8 @@ def collect_rollout(env: Any, network: ActorCritic, params: Any, state: RolloutS
                         reward=env_state.reward.astype(jnp.float32), done=done,
                         episode_return=info["episode_return"].astype(jnp.float32),
                         episode_identified=info["episode_identified"].astype(jnp.float32),
-                        episode_whole=info["episode_whole"].astype(jnp.float32))
+                        episode_whole=info["episode_whole"].astype(jnp.float32),
+                        leader=episode_leader(s.env_state))
         return RolloutState(env_state, carry, done > 0), tr
 
     return jax.lax.scan(one_step, state, jax.random.split(key, length))

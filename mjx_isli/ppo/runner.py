@@ -46,6 +46,8 @@ METRICS = "metrics.jsonl"  # one line per host call
 TENSORBOARD = "tb"  # TensorBoard's event files
 # ppo_loss's diagnostics that each metrics.jsonl line carries (policy sharpness, step size, value fit)
 DIAGNOSTICS = ("entropy", "approx_kl", "clip_fraction", "policy_loss", "value_loss")
+# and the leader head's (network.leader_head): cross-entropy on the true leader and its argmax's accuracy
+LEADER_DIAGNOSTICS = ("leader_loss", "leader_accuracy")
 
 
 def run_meta(trainer: Trainer, backend: str, scenario: dict[str, Any] | None, seed: int) -> dict[str, Any]:
@@ -377,7 +379,8 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                     "steps_per_second": len(metrics["loss"]) * spu / last_call,
                     # the loss diagnostics, means over the call's updates (TensorBoard has each update's);
                     # the step size of its last gradient step
-                    **{k: float(np.mean(metrics[k])) for k in DIAGNOSTICS},
+                    **{k: float(np.mean(metrics[k])) for k in DIAGNOSTICS + LEADER_DIAGNOSTICS
+                       if k in metrics},
                     "learning_rate": float(metrics["learning_rate"][-1])}
             if finished.any():
                 w = metrics["episodes"][finished]
