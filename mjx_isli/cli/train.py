@@ -1,6 +1,7 @@
 """``isli train``: train the prober with PPO.
 
     isli train --backend pointmass|mjx --preset paper|fast|smoke --n 6 --steps S --seed K --out DIR
+               [--sizes SPEC (instead of --n)]
                [--resume DIR | --init CKPT] [--overwrite] [--ff] [--set KEY=VALUE ...] [--ppo KEY=VALUE ...]
                [--max-minutes M [--fit-schedule]]
                [--distributed [--coordinator HOST:PORT --num-processes H --process-id I]
@@ -16,6 +17,11 @@ A fresh run refuses an ``--out`` that holds a run unless ``--overwrite`` (which 
 one refuses an ``--out`` holding another run or newer checkpoints of its own (ppo/runner.py).
 ``--init CKPT`` starts a fresh run from the network parameters of a checkpoint (fine-tuning: e.g. the
 point-mass prober on the MJX backend), with a fresh optimiser; the swarm size and spaces must match.
+``--sizes SPEC`` trains one set of parameters (one optimiser, one learning-rate schedule) over several
+swarm sizes instead of one ``--n``, its host calls alternating among envs of each N: ``6,10,20,30`` a mix
+(round-robin, each size equally often), ``6:0.2,10:0.2,20:0.3,30:0.3`` stages (the fraction of the run at
+each size, in order); it needs ``--ppo network.pooling=attention`` (or relational), and the checkpoints
+record the spec and, as their ``n_agents``, its last size (ppo/sizes.py).
 ``--max-minutes M`` stops (with a checkpoint) before a host call would pass M minutes; the learning rate
 then falls over --steps and is not at its end yet unless ``--fit-schedule`` fits the schedule to M.
 
@@ -34,6 +40,7 @@ from mjx_isli.env import BACKENDS, make_env
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import PRESETS, ppo_from_dict, preset
 from mjx_isli.ppo.runner import run_meta, run_training
+from mjx_isli.ppo.sizes import SizeSchedule, check_network, make_multisize_train, parse_sizes
 from mjx_isli.ppo.train import env_spec, make_train
 from mjx_isli.wrappers import TrainingWrapper
 
@@ -45,6 +52,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="physics backend (default pointmass)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="PPO preset (default paper)")
     p.add_argument("--n", type=int, default=None, help="swarm size N (default 6)")
+    p.add_argument("--sizes", default=None, metavar="SPEC",
+                   help="train over several swarm sizes in one run instead of --n: 6,10,20,30 (a mix) or "
+                        "6:0.2,10:0.2,20:0.3,30:0.3 (stages, fractions of the run); needs "
+                        "--ppo network.pooling=attention or relational")
     p.add_argument("--steps", type=int, default=None, help="total env steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed (default 0)")
     p.add_argument("--out", required=True, help="output folder: checkpoints and TensorBoard logs")
@@ -114,11 +125,32 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     return scenario, ppo, args.backend or "pointmass", args.seed if args.seed is not None else 0
 
 
+def resolve_sizes(args: argparse.Namespace, ppo: Any) -> SizeSchedule | None:
+    """The size schedule of ``--sizes``, or the resumed checkpoint's (None: a run at one N); ValueError
+    naming the flag where it is malformed, given with --n, differs from the resumed run's or meets a
+    network whose parameters do not fit every N."""
+    given = parse_sizes(args.sizes) if args.sizes is not None else None
+    if args.resume is not None:
+        stored = checkpoint.load_meta(args.resume).get("sizes")
+        _check_flag("sizes", None if given is None else given.spec, stored)
+        given = parse_sizes(stored) if stored is not None else None
+    elif given is not None and args.n is not None:
+        raise ValueError("--sizes and --n exclude each other: --sizes names every N of the run")
+    if given is not None:
+        check_network(ppo.network)
+    return given
+
+
 def run(args: argparse.Namespace) -> int:
     start_distributed(args)  # before any other JAX call
     scenario, ppo, backend, seed = resolve_configs(args)
-    env = make_env(scenario, backend=backend)
-    trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))
+    schedule = resolve_sizes(args, ppo)
+    if schedule is None:
+        env = make_env(scenario, backend=backend)
+        trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))
+    else:  # the scenario recorded is that of the last size, as the checkpoints' n_agents
+        scenario = from_dict({"swarm.n_agents": schedule.recorded}, base=scenario)
+        trainer = make_multisize_train(scenario, ppo, backend, schedule)
     meta = dict(run_meta(trainer, backend, scenario.to_dict(), seed), argv=portable_argv(args.argv))
     max_seconds = None if args.max_minutes is None else 60.0 * args.max_minutes
     runner = run_training(trainer, args.out, meta, resume=args.resume, max_seconds=max_seconds,

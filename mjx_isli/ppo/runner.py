@@ -41,7 +41,7 @@ from mjx_isli.provenance import code_identity, lineage_env_steps
 
 # Fields of a checkpoint's metadata that must match the run that resumes it.
 COMPATIBILITY_FIELDS = ("backend", "n_agents", "action_mode", "action_bins", "episode_length", "obs_low",
-                        "obs_high", "scenario", "ppo")
+                        "obs_high", "scenario", "ppo", "sizes")
 METRICS = "metrics.jsonl"  # one line per host call
 TENSORBOARD = "tb"  # TensorBoard's event files
 # ppo_loss's diagnostics that each metrics.jsonl line carries (policy sharpness, step size, value fit)
@@ -49,10 +49,14 @@ DIAGNOSTICS = ("entropy", "approx_kl", "clip_fraction", "policy_loss", "value_lo
 
 
 def run_meta(trainer: Trainer, backend: str, scenario: dict[str, Any] | None, seed: int) -> dict[str, Any]:
-    """The static part of a run's checkpoint metadata."""
+    """The static part of a run's checkpoint metadata. ``sizes``: the spec of a run over several swarm
+    sizes (a ``sizes.MultiSizeTrainer``, whose ``spec`` and ``scenario`` are the recorded size's), else
+    None."""
     spec = trainer.spec
+    schedule = getattr(trainer, "schedule", None)
     return {"backend": backend, **checkpoint.space_metadata(spec), "episode_length": spec.episode_length,
-            "scenario": scenario, "ppo": trainer.cfg.to_dict(), "seed": int(seed)}
+            "scenario": scenario, "ppo": trainer.cfg.to_dict(), "seed": int(seed),
+            "sizes": None if schedule is None else schedule.spec}
 
 
 def restore_runner(trainer: Trainer, path: str, meta: dict[str, Any]) -> RunnerState:
@@ -267,7 +271,7 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
     """Train until ``cfg.num_updates`` updates are done or ``max_seconds`` of wall clock would be passed.
 
     Args:
-      trainer: from ``make_train``.
+      trainer: from ``make_train``, or ``sizes.make_multisize_train`` for a run over several swarm sizes.
       out_dir: where checkpoints (``ckpt_*``) and TensorBoard logs (``tb/``) go.
       meta: ``run_meta(...)``; its ``seed`` seeds a fresh run.
       resume: a run folder (its newest checkpoint) or a checkpoint folder to continue from.
@@ -384,6 +388,8 @@ def run_training(trainer: Trainer, out_dir: str, meta: dict[str, Any], resume: s
                 line["episode_return"] = float(np.average(metrics["episode_return"][finished], weights=w))
                 line["accuracy"] = float(np.average(metrics["accuracy"][finished], weights=w))
                 line["episodes"] = int(w.sum())  # how many whole episodes those two are means of
+            if "n_agents" in metrics:  # a run over several swarm sizes (sizes.py): this call's
+                line["n_agents"] = int(metrics["n_agents"][-1])
             if physics:  # domain randomisation: the range and mean of what the envs' episodes drew
                 line["physics"] = physics
             if "eval_acc" in postfix and (run_call % cfg.eval_every == 0 or done == cfg.num_updates):
