@@ -5,7 +5,9 @@
 writes models/NAME/{meta.json, params.msgpack, metrics.jsonl, MODEL_CARD.md} and
 eval/results/NAME/{summary_*.json, episodes_*.npz, train_<device>.log}. The summaries' "checkpoint"
 field (the device's scratch folder) becomes models/NAME, the path the table's commands use; nothing else
-is changed. The card lists the evaluations random, sampled, fixed leader, MJX transfer, in that order.
+is changed. The card lists the evaluations random, sampled, fixed leader, MJX transfer, in that order; a
+run over several swarm sizes (``isli train --sizes``) has a random-leader one at each N,
+summary_random_n<N>.json, listed after summary_random.json in increasing N.
 
 A run that started from an earlier run of the same command (a curriculum: ``SPEC`` ``30:0::/tmp/run_n10_s0``)
 records that scratch folder as its source: ``--source NAME`` names the model that run was filed as
@@ -85,6 +87,19 @@ def _record_device(meta_path: str, summaries: list[str]) -> None:
     write_json(meta_path, meta)
 
 
+CARD_ORDER = ("summary_random", "summary_sampled", "summary_leader", "summary_mjx")
+SIZED = re.compile(r"_n(\d+)\.json$")  # a run over several sizes: summary_random_n<N>.json, one per N
+
+
+def _card_order(path: str) -> tuple[int, int]:
+    """Where a summary goes in the card: by ``CARD_ORDER``, then the random leader's at the run's own N
+    (summary_random.json) before those at each N of a run over several sizes, in increasing N."""
+    base = os.path.basename(path)
+    kind = next((i for i, o in enumerate(CARD_ORDER) if base.startswith(o)), len(CARD_ORDER))
+    sized = SIZED.search(base)
+    return kind, int(sized.group(1)) if sized else -1
+
+
 def ingest(archive: str, name: str, source: str | None = None) -> tuple[str, str, list[str], str]:
     """Returns (model dir, results dir, the summary files written, the device's name). ``source``: see the
     module docstring."""
@@ -120,9 +135,7 @@ def ingest(archive: str, name: str, source: str | None = None) -> tuple[str, str
         atomic_write(os.path.join(results_dir, f"train_{_slug(device) or 'gpu'}.log"),
                      lambda f: f.write(log), binary=True)
     _record_device(os.path.join(model_dir, "meta.json"), summaries)
-    order = ("summary_random", "summary_sampled", "summary_leader", "summary_mjx")  # the card's order
-    summaries.sort(key=lambda p: next((i for i, o in enumerate(order) if os.path.basename(p).startswith(o)),
-                                      len(order)))
+    summaries.sort(key=_card_order)
     return model_dir, results_dir, summaries, device
 
 

@@ -135,7 +135,9 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         "| field | value |",
         "| --- | --- |",
         f"| backend | {meta['backend']} |",
-        f"| swarm size N | {meta['n_agents']} |",
+        f"| swarm size N | {meta['n_agents']}"
+        + (f" (trained over the sizes {meta['sizes']}: `isli train --sizes`)" if meta.get("sizes") else "")
+        + " |",
         f"| policy | {'S5 (' + str(net['n_layers']) + ' blocks)' if net['memory'] else 'feed-forward'}, "
         f"embedding {net.get('embedding', 'grid')}{_pooling(net)}, {meta['action_mode']} actions |",
         f"| PPO | {ppo['num_envs']} envs x {ppo['rollout_length']} steps, "
@@ -165,7 +167,9 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
         mode = sampling_label(s)
         terms = s.get("return_by_term")
         lines += [
-            f"## Evaluation: {s['episodes']:,} episodes, leader {leader}, seed {s['seed']}"
+            f"## Evaluation: {s['episodes']:,} episodes"
+            + (f" at N = {s['n_agents']}" if meta.get("sizes") else "")  # a run over several sizes
+            + f", leader {leader}, seed {s['seed']}"
             + (f", on the {s['backend']} backend (trained on {meta['backend']}: a transfer)"
                if s.get("transfer") else ""),
             "",

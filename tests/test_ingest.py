@@ -2,6 +2,7 @@
 
 import io
 import json
+import os
 import tarfile
 
 import numpy as np
@@ -63,3 +64,31 @@ def test_a_curriculum_stage_names_its_source_model_not_the_device_folder(repo_sc
         _add(tar, "meta.json", json.dumps(in_place).encode())
     ingest.ingest(str(archive), "pointmass-n30")
     assert json.load(open(f"{model_dir}/meta.json")) == in_place
+
+
+def test_a_run_over_several_sizes_files_a_summary_per_n_in_increasing_n(repo_script, tmp_path, monkeypatch):
+    """``isli train --sizes`` evaluated by train/gpu_sweep.sh: summary_random_n<N>.json at each N, listed
+    after summary_random.json by N (not by name, where 10 would come before 6), and the card names each N
+    and the sizes trained over."""
+    ingest = repo_script("eval/ingest.py")
+    model_card = repo_script("eval/model_card.py")
+    monkeypatch.setattr(ingest, "ROOT", str(tmp_path))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "models", "pointmass-n6", "meta.json")) as f:
+        meta = dict(json.load(f), n_agents=30, sizes="6,10,30")
+    with open(os.path.join(root, "eval", "results", "pointmass-n6", "summary_random.json")) as f:
+        summary = json.load(f)
+    archive = tmp_path / "run_n30_s0_sizes.tar"
+    with tarfile.open(archive, "w") as tar:
+        for name, n in (("random_n10", 10), ("random", 30), ("sampled", 30), ("random_n30", 30),
+                        ("random_n6", 6)):
+            _add(tar, f"summary_{name}.json", json.dumps(dict(summary, n_agents=n)).encode())
+        _add(tar, "meta.json", json.dumps(meta).encode())
+    model_dir, _, summaries, _ = ingest.ingest(str(archive), "pointmass-sizes")
+    assert [os.path.basename(s) for s in summaries] == [
+        "summary_random.json", "summary_random_n6.json", "summary_random_n10.json", "summary_random_n30.json",
+        "summary_sampled.json"]
+    text = model_card.card(model_dir, "hw", "cmd", summaries)
+    assert "| swarm size N | 30 (trained over the sizes 6,10,30: `isli train --sizes`) |" in text
+    headings = [line for line in text.splitlines() if line.startswith("## Evaluation")]
+    assert [h.split(" at N = ")[1].split(",")[0] for h in headings] == ["30", "6", "10", "30", "30"]

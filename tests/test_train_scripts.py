@@ -61,3 +61,14 @@ def test_gpu_sweep_refuses_a_source_that_is_its_own_run_folder(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "own run folder" in r.stderr
     assert not (tmp_path / "out" / "run_n30_s0_init.tar").exists()
+
+
+def test_gpu_sweep_refuses_a_sizes_run_whose_spec_n_is_not_its_last_size(tmp_path):
+    """With TRAIN_ARGS's --sizes, a SPEC's N is what the checkpoint records, the spec's last size."""
+    env = dict(os.environ, NO_WHEELS="1", PRESET="smoke",
+               TRAIN_ARGS="--ppo network.pooling=attention --sizes 6:0.5,10:0.5")
+    r = subprocess.run(["bash", "train/gpu_sweep.sh", str(tmp_path / "out"), "0.1", "10:0", "6:0"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "spec 6:0: with --sizes 6:0.5,10:0.5, N is its last size, 10" in r.stderr
+    assert not list((tmp_path / "out").glob("run_*.tar"))

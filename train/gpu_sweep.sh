@@ -18,6 +18,13 @@
 #        TRAIN_ARGS="--ppo network.pooling=attention" FIT=1 ... "$OUT" 2.5 10:0 30:0::/tmp/run_n10_s0:4.0
 #            (a curriculum over N: an attention-pooled prober, which fits every N, trained 2.5 minutes at
 #            N = 10, then 4 more at N = 30 from it; tags n10_s0, n30_s0_init)
+#        TRAIN_ARGS="--sizes 6,10,20,30 --ppo network.pooling=attention" STEPS=300000000 FIT=1 ... "$OUT" 6 30:0
+#            (one run over several sizes, `isli train --sizes`: one schedule, host calls round-robin over N
+#            = 6, 10, 20, 30, or staged with --sizes 6:0.2,10:0.2,20:0.3,30:0.3; tag n30_s0_sizes. The SPEC's
+#            N is the spec's last size, which the checkpoint records; besides the usual evaluations at it,
+#            a greedy one at every other N of the spec, summary_random_n<N>.json, EPISODES episodes each.
+#            Not timed yet: each N compiles its own update and evaluation, out of MINUTES; stages are
+#            fractions of STEPS, so a budget that stops the run first never reaches the last ones)
 #
 # FIT=1 fits each run's learning-rate schedule to MINUTES (`isli train --fit-schedule`): it ends where the
 # budget ends if that comes before STEPS. Without it, size STEPS to what MINUTES allows: the learning
@@ -75,12 +82,20 @@ evaluate() {
 parse_spec() {
   IFS=: read -r n seed kind from spec_minutes <<< "$1"
   [[ $kind == mjx && -z $from ]] && from=${INIT:-}
-  tag=n${n}_s${seed}${kind:+_$kind}${from:+_init}
+  tag=n${n}_s${seed}${kind:+_$kind}${from:+_init}${sizes:+_sizes}
 }
+# a run over several sizes: TRAIN_ARGS's --sizes SPEC (isli train takes it instead of --n)
+sizes=
+[[ " ${TRAIN_ARGS:-} " =~ \ --sizes[=\ ]([^ ]+) ]] && sizes=${BASH_REMATCH[1]}
+last_size=${sizes##*,} last_size=${last_size%%:*}
 for spec in "$@"; do  # before any training: a fresh run clears its folder, so it cannot be its own source
   parse_spec "$spec"
   if [[ -z ${RESUME:-} && -n $from && $(realpath -m "$from") == $(realpath -m "/tmp/run_$tag") ]]; then
     echo "spec $spec: INIT $from is this spec's own run folder; copy it elsewhere first, or RESUME=1" >&2
+    exit 2
+  fi
+  if [[ -n $sizes && $n != "$last_size" ]]; then
+    echo "spec $spec: with --sizes $sizes, N is its last size, $last_size, which the checkpoint records" >&2
     exit 2
   fi
 done
@@ -91,6 +106,7 @@ for spec in "$@"; do
   init=(); [[ -n $from ]] && init=(--init "$from")
   args=(--preset "${PRESET:-fast}" ${TRAIN_ARGS:-})
   fit=(); [[ -n ${FIT:-} ]] && fit=(--fit-schedule)
+  size=(--n "$n"); [[ -n $sizes && -z ${RESUME:-} ]] && size=()  # --sizes names every N
   keep=/tmp/keep_$tag run=/tmp/run_$tag
   rm -rf "$keep" && mkdir -p "$keep"
   if [[ -n ${RESUME:-} ]]; then  # continue INIT's run (its stored configs) in place, or a copy's
@@ -102,25 +118,31 @@ for spec in "$@"; do
     rm -rf "$run"
   fi
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$keep/train.log" 2>&1
-  python3 -m mjx_isli.cli train --backend "$backend" --n "$n" --seed "$seed" \
+  python3 -m mjx_isli.cli train --backend "$backend" "${size[@]}" --seed "$seed" \
     "${ff[@]}" "${init[@]}" "${args[@]}" "${fit[@]}" \
     --steps "${STEPS:-500000000}" --max-minutes "${spec_minutes:-$minutes}" --out "$run" --no-progress 2>&1 \
     | tail -n 20 >> "$keep/train.log"
   ckpt=$(ls -d "$run"/ckpt_* | tail -1)
   cp "$ckpt/meta.json" "$ckpt/params.msgpack" "$run/metrics.jsonl" "$keep/"
   pack
-  modes=(random); [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
+  modes=(random)  # then, for a run over several sizes, a greedy evaluation at each of its other sizes
+  trained=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1])).get("sizes") or "")' "$ckpt/meta.json")
+  for m in ${trained//,/ }; do [[ ${m%%:*} != "$n" ]] && modes+=("random_n${m%%:*}"); done
+  [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
   [[ -n ${LEADER:-} ]] && modes+=("leader$LEADER")
   [[ $backend == pointmass && -n ${TRANSFER_RUN:-} ]] && modes+=(mjx_transfer)
   for mode in "${modes[@]}"; do
-    extra=() eval_backend=$backend
+    extra=() eval_backend=$backend eval_n=$n
     case $mode in
+      random_n*) eval_n=${mode#random_n} ;;
       sampled) extra=(--sample) ;;
       leader*) extra=(--leader "$LEADER") ;;
       mjx_transfer) extra=(--transfer) eval_backend=mjx ;;
     esac
-    evaluate "$run" "$eval_backend" "/tmp/eval_${tag}_$mode" --n "$n" "${extra[@]}" 2>> "$keep/train.log" \
+    evaluate "$run" "$eval_backend" "/tmp/eval_${tag}_$mode" --n "$eval_n" "${extra[@]}" 2>> "$keep/train.log" \
       && cp "/tmp/eval_${tag}_$mode/summary.json" "$keep/summary_$mode.json"
+    [[ $mode == random && -n $trained && -f $keep/summary_random.json ]] \
+      && cp "$keep/summary_random.json" "$keep/summary_random_n$n.json"  # the recorded N's, under its name too
     [[ $mode == leader* ]] && cp "/tmp/eval_${tag}_$mode/episodes.npz" "$keep/episodes_$mode.npz"
     pack
   done
