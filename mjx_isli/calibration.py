@@ -13,6 +13,11 @@ record_counts_every=k)`` records it; a "time bin" is one of its rows. Three esti
   (McFadden 1974) over the per-agent features ``FEATURES`` of the history, with weights w_b shared by the
   agents, one set per time bin, fitted by maximum likelihood.
 
+- ``leader_head``: where the prober has one (``network.leader_head``), its own learned posterior over
+  the agents from the observations (networks/leader_head.py), recorded at the same steps
+  (``episode_runner.make_runner(..., record_estimate=True)``'s ``estimate_trace``); nothing is fitted
+  here but its early-stop thresholds, and it is scored beside the others.
+
 Both fitted models are size-independent: their parameters act on each agent's own features, so the same
 parameters give a posterior for any swarm size N, and permuting the agents permutes the posterior.
 The likelihood of a time bin is convex in its parameters; ``fit_conditional_logit`` minimises it by
@@ -35,6 +40,7 @@ import numpy as np
 
 FEATURES = ("counts", "recent_counts", "share", "recent_share", "gap")  # conditional_logit's x_i(t)
 ESTIMATES = ("softmax", "temperature", "conditional_logit")
+LEARNED = "leader_head"  # the name of a prober's own estimate, scored where one is recorded
 COUNT_SCALE = 100.0  # control steps per unit of the count features; chosen here so that the fitted
 # weights are of order 1 (counts reach hundreds of steps in a 1,024-step episode)
 RIDGE = 1e-4  # L2 penalty on the weights per episode (nats per unit weight^2); chosen here: it keeps the
@@ -132,13 +138,14 @@ def fit_conditional_logit(x: np.ndarray, leader: np.ndarray, ridge: float = RIDG
 
 
 def fit(counts_trace: np.ndarray, leader: np.ndarray, every: int, window: int,
-        targets=THRESHOLDS) -> dict:
+        targets=THRESHOLDS, learned: np.ndarray | None = None) -> dict:
     """The fitted parameters of ``temperature`` and ``conditional_logit`` from fit episodes, as a
     JSON-ready dict: counts_trace (T', B, N) int (control steps), leader (B,) int; ``every`` k and
     ``window`` W in control steps (``features``). Returns {"every", "window", "steps" (T',) control steps,
     "beta" (T',) per count, "features" ``FEATURES``, "weights" (T', F), "stop_targets" the accuracies p
     ``targets``, "stop_thresholds" {estimate: [q or None per target]} (``stop_threshold`` on these
-    episodes, every estimate of ``ESTIMATES``)}; row b of beta and weights is time bin b, the step
+    episodes, every estimate of ``ESTIMATES``, and ``LEARNED`` where ``learned``, the prober's own
+    estimate (T', B, N) on the fit episodes, is given)}; row b of beta and weights is time bin b, the step
     ``steps[b]``."""
     counts_trace = np.asarray(counts_trace)
     x = features(counts_trace, every, window)
@@ -150,6 +157,9 @@ def fit(counts_trace: np.ndarray, leader: np.ndarray, every: int, window: int,
     params["stop_thresholds"] = {
         name: [stop_threshold(posterior_trace(params, counts_trace, name), leader, p) for p in targets]
         for name in ESTIMATES}
+    if learned is not None:
+        params["stop_thresholds"][LEARNED] = [stop_threshold(np.asarray(learned, np.float64), leader, p)
+                                              for p in targets]
     return params
 
 
@@ -279,7 +289,7 @@ def early_stop(p_trace: np.ndarray, leader: np.ndarray, steps: np.ndarray, thres
 
 
 def evaluate(params: dict, counts_trace: np.ndarray, leader: np.ndarray, ctrl_dt: float,
-             thresholds=THRESHOLDS) -> dict:
+             thresholds=THRESHOLDS, learned: np.ndarray | None = None) -> dict:
     """Every estimate (``ESTIMATES``) scored on (test) episodes: counts_trace (T', B, N), leader (B,),
     ``ctrl_dt`` s per step. Per estimate: ``pooled`` (``scores`` over every recorded step and episode),
     ``final`` (``scores`` at the last step, and the accuracy of its unique argmax, a tie a miss, with
@@ -287,17 +297,23 @@ def evaluate(params: dict, counts_trace: np.ndarray, leader: np.ndarray, ctrl_dt
     ``per_step`` (Brier, NLL and ECE at each recorded step, ``steps`` in control steps),
     ``early_stop`` (one ``early_stop`` per threshold p of ``thresholds``, its ``target`` p) and
     ``early_stop_fitted`` (one per target p of the fit, at its fitted threshold q: ``stop_threshold``;
-    none where the fit found none). Also the counts rule's accuracy (the unique argmax of
-    the final counts is the leader; prober.identified)."""
+    none where the fit found none). ``learned``: the prober's own estimate (T', B, N) on these episodes,
+    scored as ``LEARNED`` (its fitted thresholds from ``fit(..., learned=)``). Also the counts rule's
+    accuracy (the unique argmax of the final counts is the leader; prober.identified)."""
     from mjx_isli.stats import discordant, mcnemar_exact, wilson_interval
 
     counts_trace, leader = np.asarray(counts_trace), np.asarray(leader)
     steps = recorded_steps(counts_trace.shape[0], params["every"])
     rows, episodes, n = counts_trace.shape
     counts_hit = unique_argmax(counts_trace[-1]) == leader
+    traces = {name: posterior_trace(params, counts_trace, name) for name in ESTIMATES}
+    if learned is not None:
+        if np.shape(learned) != counts_trace.shape:
+            raise ValueError(f"the learned estimate's trace has shape {np.shape(learned)}, the counts' "
+                             f"{counts_trace.shape}: both are recorded at the same steps")
+        traces[LEARNED] = np.asarray(learned, np.float64)
     out = {}
-    for name in ESTIMATES:
-        p = posterior_trace(params, counts_trace, name)
+    for name, p in traces.items():
         per = [scores(pt, leader) for pt in p]
         final = scores(p[-1], leader)
         hit = unique_argmax(p[-1]) == leader

@@ -70,9 +70,14 @@ def _init(env: IsliEnv, prober: Prober, key: jax.Array, n_episodes: int, per_poi
                  acc=acc, key=k_run)
 
 
-def _step(env: IsliEnv, prober: Prober, record: bool, counts_dtype: np.dtype | None, c: Carry, _):
+def _step(env: IsliEnv, prober: Prober, record: bool, counts_dtype: np.dtype | None, estimate: bool,
+          c: Carry, _):
     key, k_act = jax.random.split(c.key)
-    policy, action = prober.act(c.policy, c.state.obs, c.first, c.state.pipeline_state, k_act)
+    if estimate:  # the prober's own leader estimate after this step's observation
+        policy, action, probs = prober.act_with_estimate(c.policy, c.state.obs, c.first,
+                                                         c.state.pipeline_state, k_act)
+    else:
+        policy, action = prober.act(c.policy, c.state.obs, c.first, c.state.pipeline_state, k_act)
     state = jax.vmap(env.step)(c.state, action)
     es = state.pipeline_state
     n, length = env.n_agents, env.cfg.episode.length
@@ -92,6 +97,8 @@ def _step(env: IsliEnv, prober: Prober, record: bool, counts_dtype: np.dtype | N
         out["belief"] = interaction.leader_belief(es.counts)
     if counts_dtype is not None:
         out["counts"] = es.counts.astype(counts_dtype)
+    if estimate:
+        out["estimate"] = probs.astype(jnp.float32)
     return Carry(state=state, policy=policy, first=jnp.zeros_like(c.first), acc=acc, key=key), out
 
 
@@ -129,7 +136,7 @@ def counts_trace_dtype(length: int) -> np.dtype:
 
 
 def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bool = False,
-                record_counts_every: int | None = None):
+                record_counts_every: int | None = None, record_estimate: bool = False):
     """Returns ``run(key, n_episodes, progress=None, params=None) -> dict`` of per-episode numpy arrays.
 
     The result has ``identified`` (B,) bool, ``return`` (B,), ``return_<term>`` (B,) for each weighted
@@ -145,6 +152,10 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
     than int16 holds, ``counts_trace_dtype``), the interaction counts after steps k, 2k, ..., T (row j is
     step (j + 1) k; steps count from 1 after the first env step, so the last row is ``counts``): the
     interaction history of many episodes at a resolution of k steps. k must divide the episode length.
+    ``record_estimate`` (with ``record_counts_every``; a prober with a leader head, whose
+    ``act_with_estimate`` gives its posterior over the agents): also ``estimate_trace`` (T / k, B, N)
+    float32, the prober's P(leader = i) at the same steps as ``counts_trace`` (row j: after the
+    observation of step (j + 1) k - 1, the one the prober acted on at step (j + 1) k).
     """
     length = env.cfg.episode.length
     chunk = min(chunk, length)
@@ -160,12 +171,16 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
         raise ValueError(f"--every={every} is invalid: must be an integer >= 1 that divides the episode "
                          f"length, episode.length={length} control steps")
     counts_dtype = None if every is None else counts_trace_dtype(length)
+    if record_estimate and (every is None or not getattr(prober, "leader_estimate", False)):
+        raise ValueError(f"record_estimate needs record_counts_every and a prober with a leader head; "
+                         f"{prober.name} has none" if every is not None else
+                         "record_estimate needs record_counts_every: it records at the same steps")
 
     # The carry is donated: each chunk's state buffers are reused for the next.
     @functools.partial(jax.jit, static_argnums=1, donate_argnums=0)
     def run_steps(c: Carry, steps: int) -> tuple[Carry, dict]:
-        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, counts_dtype, cc, x), c, None,
-                            length=steps)
+        return jax.lax.scan(lambda cc, x: _step(env, prober, record_belief, counts_dtype, record_estimate,
+                                                cc, x), c, None, length=steps)
 
     if chunk < 1:
         raise ValueError(f"--chunk={chunk} is invalid: must be an integer >= 1 (control steps)")
@@ -197,15 +212,19 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             per_slot += length * env.n_agents * 4
         if every is not None:  # the kept trace, and one chunk's every-step counts before they are thinned
             per_slot += (length // every + max(segments)) * env.n_agents * counts_dtype.itemsize
+            if record_estimate:
+                per_slot += (length // every + max(segments)) * env.n_agents * 4
         check_memory(n_episodes, per_slot, padded)
         c = init(key, padded, per_point, params)
-        beliefs, traces, done = [], [], 0
+        beliefs, traces, estimates, done = [], [], [], 0
         for steps in segments:
             c, rec = run_steps(c, steps)
             if record_belief:
                 beliefs.append(rec["belief"])
             if every is not None:  # the rows of steps done + 1 .. done + steps that are multiples of k
                 traces.append(rec["counts"][(-done - 1) % every::every])
+                if record_estimate:
+                    estimates.append(rec["estimate"][(-done - 1) % every::every])
             done += steps
             if progress is not None:
                 progress(steps)
@@ -233,6 +252,8 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             out["belief"] = np.concatenate([to_host(b)[:, :n_episodes] for b in beliefs], axis=0)
         if every is not None:
             out["counts_trace"] = np.concatenate([to_host(x)[:, :n_episodes] for x in traces], axis=0)
+        if record_estimate:
+            out["estimate_trace"] = np.concatenate([to_host(x)[:, :n_episodes] for x in estimates], axis=0)
         return out
 
     return run

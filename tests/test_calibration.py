@@ -159,6 +159,24 @@ def test_evaluate_scores_every_estimate_and_the_counts_rule():
     assert final["vs_counts_rule"] == {"only_estimate": 0, "only_counts_rule": 0, "mcnemar_exact_p": 1.0}
 
 
+def test_a_learned_estimate_is_scored_beside_the_others():
+    rng = np.random.default_rng(5)
+    trace = np.cumsum(rng.integers(0, 2, size=(3, 200, 4)), axis=0)
+    leader = rng.integers(0, 4, size=200)
+    sure = np.full((3, 200, 4), 0.02)
+    sure[:, np.arange(200), leader] = 0.94  # right, at 0.94, every time
+    params = calibration.fit(trace, leader, every=8, window=16, learned=sure)
+    assert params["stop_thresholds"][calibration.LEARNED][:2] == [0.8, 0.9]  # p = 0.8, 0.9: met at once
+    out = calibration.evaluate(params, trace, leader, ctrl_dt=0.1, learned=sure)
+    learned = out["estimates"][calibration.LEARNED]
+    assert set(out["estimates"]) == {*calibration.ESTIMATES, calibration.LEARNED}
+    assert learned["final"]["accuracy"] == 1.0
+    assert learned["pooled"]["ece"] == pytest.approx(0.06)  # confidence 0.94, accuracy 1
+    assert learned["pooled"]["brier"] == pytest.approx(0.06**2 + 3 * 0.02**2)
+    with pytest.raises(ValueError, match="same steps"):
+        calibration.evaluate(params, trace, leader, ctrl_dt=0.1, learned=sure[:2])
+
+
 @pytest.mark.slow  # two short rollouts and a figure: about 30 s on a 2-core CPU
 def test_calibrate_end_to_end(tmp_path, capsys):
     from mjx_isli.cli import main

@@ -136,3 +136,23 @@ def test_trainer_labels_every_step_with_its_episodes_leader_and_learns_from_it(p
     assert np.isfinite(np.asarray(metrics["leader_loss"])).all()
     head = [jax.tree.leaves(p["params"]["leader"]) for p in (params, after.train.params)]
     assert any(np.abs(np.asarray(a) - np.asarray(b)).max() > 0 for a, b in zip(*head, strict=True))
+
+
+@pytest.mark.slow
+def test_the_episode_runner_records_the_heads_posterior(pointmass_rollout):
+    from mjx_isli.baselines import make_baseline
+    from mjx_isli.episode_runner import make_runner
+    from mjx_isli.ppo.policy_prober import NetworkProber
+
+    trainer, runner, wrapped = pointmass_rollout
+    env = wrapped.env
+    prober = NetworkProber(trainer.network, runner.train.params, greedy=True, name="head")
+    assert prober.leader_estimate
+    out = make_runner(env, prober, chunk=8, record_counts_every=4, record_estimate=True)(
+        jax.random.PRNGKey(0), 3)
+    est = out["estimate_trace"]
+    assert est.shape == out["counts_trace"].shape == (4, 3, 3) and est.dtype == np.float32
+    np.testing.assert_allclose(est.sum(-1), 1.0, rtol=1e-5)
+    assert np.abs(np.diff(est, axis=0)).max() > 0  # it moves as the episode goes on
+    with pytest.raises(ValueError, match="leader head"):
+        make_runner(env, make_baseline("oracle", env.cfg), record_counts_every=4, record_estimate=True)

@@ -4,7 +4,9 @@
 Runs ``--fit-episodes`` episodes at ``--fit-seed`` and ``--episodes`` test episodes at ``--seed``
 (different seeds: disjoint episodes), recording each episode's interaction counts every ``--every``
 steps; fits the temperature-calibrated softmax and the conditional logit (and each estimate's early-stop
-thresholds) on the first, scores them and the paper's softmax on the second, and writes
+thresholds) on the first, scores them and the paper's softmax on the second (a prober with a leader head,
+``network.leader_head``, also records its own posterior at the same steps, scored as ``leader_head``), and
+writes
 ``calibration.json`` (the command, code and device; the fitted parameters; every score) and
 ``reliability.png`` into ``--out``. ``calibration.load`` reads the parameters back,
 ``calibration.posterior`` applies them to a recorded history.
@@ -85,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = scenario_from_args(args)
     env = make_env(cfg, backend=args.backend)
     prober = prober_from_args(args, env)
-    runner = make_runner(env, prober, chunk=args.chunk, record_counts_every=args.every)
+    learned = bool(getattr(prober, "leader_estimate", False))  # a prober with a leader head: its own too
+    runner = make_runner(env, prober, chunk=args.chunk, record_counts_every=args.every,
+                         record_estimate=learned)
     results = {}
     for part, seed, episodes in (("fit", args.fit_seed, args.fit_episodes),
                                  ("test", args.seed, args.episodes)):
@@ -93,12 +97,14 @@ def run(args: argparse.Namespace) -> int:
         with progress_bar(cfg.episode.length, desc, lead and not args.no_progress) as bar:
             results[part] = runner(jax.random.PRNGKey(seed), episodes, progress=bar.update)
     fit, test = results["fit"], results["test"]
-    params = calibration.fit(fit["counts_trace"], fit["leader"], args.every, args.window)
+    params = calibration.fit(fit["counts_trace"], fit["leader"], args.every, args.window,
+                             learned=fit.get("estimate_trace"))
     summary = {"prober": prober.name, "backend": env.backend, "n_agents": env.n_agents,
                "episode_length": cfg.episode.length, "ctrl_dt": cfg.episode.ctrl_dt,
                "episodes": args.episodes, "seed": args.seed, "fit_episodes": args.fit_episodes,
                "fit_seed": args.fit_seed, "params": params,
-               **calibration.evaluate(params, test["counts_trace"], test["leader"], cfg.episode.ctrl_dt),
+               **calibration.evaluate(params, test["counts_trace"], test["leader"], cfg.episode.ctrl_dt,
+                                      learned=test.get("estimate_trace")),
                **run_record(args, prober, env)}
     if lead:
         print(human_summary(summary))

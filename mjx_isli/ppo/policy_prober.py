@@ -28,7 +28,7 @@ from mjx_isli.networks.actor_critic import (
 )
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import ppo_from_dict
-from mjx_isli.ppo.rollout import policy_step
+from mjx_isli.ppo.rollout import act_distribution, choose_action, policy_step
 
 
 class NetworkProber:
@@ -53,6 +53,24 @@ class NetworkProber:
         carry, action, _, _ = policy_step(self.network, self.params, carry, obs, first, key, self.greedy,
                                           self.temperature)
         return carry, to_env_action(action, self.network.action_mode)
+
+    @property
+    def leader_estimate(self) -> bool:
+        """Whether the network has a leader head (``network.leader_head``): then ``act_with_estimate``
+        also gives its P(leader = i | observations so far)."""
+        return bool(self.network.cfg.leader_head)
+
+    def act_with_estimate(self, carry: Any, obs: jax.Array, first: jax.Array, env_state: Any,
+                          key: jax.Array) -> tuple[Any, jax.Array, jax.Array]:
+        """``act`` and the leader head's posterior over the agents (B, N) float32 after this step's
+        observation (the same action as ``act`` for the same key)."""
+        del env_state
+        carry, dist, _, logits = self.network.apply(self.params, carry, obs, first,
+                                                    method=ActorCritic.step_with_leader)
+        if logits is None:
+            raise ValueError(f"{self.name} has no leader head (network.leader_head=false)")
+        action = choose_action(act_distribution(dist, self.temperature), key, self.greedy)
+        return carry, to_env_action(action, self.network.action_mode), jax.nn.softmax(logits, axis=-1)
 
     def policy_fn(self, params: Any, carry: Any, obs: jax.Array, first: jax.Array) -> tuple[Any, jax.Array]:
         """Greedy one step, pure in (params, carry, obs, first): -> carry, action (B, 2)."""
