@@ -1,6 +1,6 @@
 """Unpack a GPU run's archive (train/gpu_sweep.sh's run_<tag>.tar) into models/ and eval/results/.
 
-    python eval/ingest.py RUN.tar NAME [--hardware "one NVIDIA H100"]
+    python eval/ingest.py RUN.tar NAME --command "TRAINING COMMAND" [--source NAME]
 
 writes models/NAME/{meta.json, params.msgpack, metrics.jsonl, MODEL_CARD.md} and
 eval/results/NAME/{summary_*.json, episodes_*.npz, train_<device>.log}. The summaries' "checkpoint"

@@ -16,7 +16,10 @@ record_counts_every=k)`` records it; a "time bin" is one of its rows. Three esti
 - ``leader_head``: where the prober has one (``network.leader_head``), its own learned posterior over
   the agents from the observations (networks/leader_head.py), recorded at the same steps
   (``episode_runner.make_runner(..., record_estimate=True)``'s ``estimate_trace``); nothing is fitted
-  here but its early-stop thresholds, and it is scored beside the others.
+  here but its early-stop thresholds, and it is scored beside the others;
+- ``leader_head_temperature``: that posterior temperature-scaled, softmax(beta_b log P_i), one beta_b per
+  time bin fitted by maximum likelihood (Guo et al. 2017's temperature scaling, per time bin as above):
+  it keeps the head's ranking and corrects its confidence.
 
 Both fitted models are size-independent: their parameters act on each agent's own features, so the same
 parameters give a posterior for any swarm size N, and permuting the agents permutes the posterior.
@@ -41,6 +44,9 @@ import numpy as np
 FEATURES = ("counts", "recent_counts", "share", "recent_share", "gap")  # conditional_logit's x_i(t)
 ESTIMATES = ("softmax", "temperature", "conditional_logit")
 LEARNED = "leader_head"  # the name of a prober's own estimate, scored where one is recorded
+LEARNED_SCALED = "leader_head_temperature"  # that estimate temperature-scaled per time bin
+LOG_FLOOR = 1e-12  # the smallest probability whose log the temperature scaling takes (float32's head
+# can round a probability to 0); chosen here, far below any probability the scores can tell apart
 COUNT_SCALE = 100.0  # control steps per unit of the count features; chosen here so that the fitted
 # weights are of order 1 (counts reach hundreds of steps in a 1,024-step episode)
 RIDGE = 1e-4  # L2 penalty on the weights per episode (nats per unit weight^2); chosen here: it keeps the
@@ -144,8 +150,9 @@ def fit(counts_trace: np.ndarray, leader: np.ndarray, every: int, window: int,
     ``window`` W in control steps (``features``). Returns {"every", "window", "steps" (T',) control steps,
     "beta" (T',) per count, "features" ``FEATURES``, "weights" (T', F), "stop_targets" the accuracies p
     ``targets``, "stop_thresholds" {estimate: [q or None per target]} (``stop_threshold`` on these
-    episodes, every estimate of ``ESTIMATES``, and ``LEARNED`` where ``learned``, the prober's own
-    estimate (T', B, N) on the fit episodes, is given)}; row b of beta and weights is time bin b, the step
+    episodes, every estimate of ``ESTIMATES``, and ``LEARNED`` and ``LEARNED_SCALED`` where ``learned``,
+    the prober's own estimate (T', B, N) on the fit episodes, is given; then also "head_beta" (T',), the
+    temperature scaling's inverse temperatures)}; row b of beta and weights is time bin b, the step
     ``steps[b]``."""
     counts_trace = np.asarray(counts_trace)
     x = features(counts_trace, every, window)
@@ -158,9 +165,23 @@ def fit(counts_trace: np.ndarray, leader: np.ndarray, every: int, window: int,
         name: [stop_threshold(posterior_trace(params, counts_trace, name), leader, p) for p in targets]
         for name in ESTIMATES}
     if learned is not None:
-        params["stop_thresholds"][LEARNED] = [stop_threshold(np.asarray(learned, np.float64), leader, p)
-                                              for p in targets]
+        log_p = np.log(np.maximum(np.asarray(learned, np.float64), LOG_FLOOR))
+        params["head_beta"] = [float(fit_conditional_logit(lp[..., None], leader)[0]) for lp in log_p]
+        for name, p_trace in ((LEARNED, np.asarray(learned, np.float64)),
+                              (LEARNED_SCALED, scaled_head(params, learned))):
+            params["stop_thresholds"][name] = [stop_threshold(p_trace, leader, p) for p in targets]
     return params
+
+
+def scaled_head(params: dict, learned: np.ndarray) -> np.ndarray:
+    """``LEARNED_SCALED``: a prober's own posterior (T', B, N) temperature-scaled with the fitted
+    ``params["head_beta"]`` (T',) -> (T', B, N) float64, softmax(beta_b log P_i) in each time bin b."""
+    beta = np.asarray(params["head_beta"], np.float64)
+    if len(beta) < np.shape(learned)[0]:
+        raise ValueError(f"the learned estimate's trace has {np.shape(learned)[0]} rows, more than the "
+                         f"{len(beta)} time bins the calibration was fitted on")
+    log_p = np.log(np.maximum(np.asarray(learned, np.float64), LOG_FLOOR))
+    return softmax(beta[: log_p.shape[0], None, None] * log_p)
 
 
 def posterior_trace(params: dict, counts_trace: np.ndarray,
@@ -298,7 +319,8 @@ def evaluate(params: dict, counts_trace: np.ndarray, leader: np.ndarray, ctrl_dt
     ``early_stop`` (one ``early_stop`` per threshold p of ``thresholds``, its ``target`` p) and
     ``early_stop_fitted`` (one per target p of the fit, at its fitted threshold q: ``stop_threshold``;
     none where the fit found none). ``learned``: the prober's own estimate (T', B, N) on these episodes,
-    scored as ``LEARNED`` (its fitted thresholds from ``fit(..., learned=)``). Also the counts rule's
+    scored as ``LEARNED`` and, temperature-scaled, ``LEARNED_SCALED`` (its scaling and fitted thresholds
+    from ``fit(..., learned=)``). Also the counts rule's
     accuracy (the unique argmax of the final counts is the leader; prober.identified)."""
     from mjx_isli.stats import discordant, mcnemar_exact, wilson_interval
 
@@ -312,6 +334,7 @@ def evaluate(params: dict, counts_trace: np.ndarray, leader: np.ndarray, ctrl_dt
             raise ValueError(f"the learned estimate's trace has shape {np.shape(learned)}, the counts' "
                              f"{counts_trace.shape}: both are recorded at the same steps")
         traces[LEARNED] = np.asarray(learned, np.float64)
+        traces[LEARNED_SCALED] = scaled_head(params, learned)
     out = {}
     for name, p in traces.items():
         per = [scores(pt, leader) for pt in p]

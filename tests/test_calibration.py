@@ -169,12 +169,28 @@ def test_a_learned_estimate_is_scored_beside_the_others():
     assert params["stop_thresholds"][calibration.LEARNED][:2] == [0.8, 0.9]  # p = 0.8, 0.9: met at once
     out = calibration.evaluate(params, trace, leader, ctrl_dt=0.1, learned=sure)
     learned = out["estimates"][calibration.LEARNED]
-    assert set(out["estimates"]) == {*calibration.ESTIMATES, calibration.LEARNED}
+    assert set(out["estimates"]) == {*calibration.ESTIMATES, calibration.LEARNED, calibration.LEARNED_SCALED}
     assert learned["final"]["accuracy"] == 1.0
     assert learned["pooled"]["ece"] == pytest.approx(0.06)  # confidence 0.94, accuracy 1
     assert learned["pooled"]["brier"] == pytest.approx(0.06**2 + 3 * 0.02**2)
     with pytest.raises(ValueError, match="same steps"):
         calibration.evaluate(params, trace, leader, ctrl_dt=0.1, learned=sure[:2])
+    # scaled, the sure and always right estimate grows surer: beta > 1, a lower ECE, the same argmax
+    scaled = out["estimates"][calibration.LEARNED_SCALED]
+    assert min(params["head_beta"]) > 1 and scaled["pooled"]["ece"] < learned["pooled"]["ece"]
+    assert scaled["final"]["accuracy"] == 1.0
+
+
+def test_temperature_scaling_recovers_a_known_temperature():
+    rng = np.random.default_rng(6)
+    logits = rng.normal(size=(2, 4000, 5)) * 3.0
+    leader = np.array([rng.choice(5, p=p) for p in calibration.softmax(logits[1])])  # calibrated at beta 1
+    over = calibration.softmax(2.0 * logits)  # the recorded estimate: twice too sharp
+    params = {"head_beta": [float(calibration.fit_conditional_logit(
+        np.log(p)[..., None], leader)[0]) for p in over]}
+    assert params["head_beta"][1] == pytest.approx(0.5, abs=0.05)
+    np.testing.assert_allclose(calibration.scaled_head(params, over)[1], calibration.softmax(
+        params["head_beta"][1] * 2.0 * logits[1]), atol=1e-5)  # the log floor aside
 
 
 @pytest.mark.slow  # two short rollouts and a figure: about 30 s on a 2-core CPU

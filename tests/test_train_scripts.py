@@ -72,3 +72,15 @@ def test_gpu_sweep_refuses_a_sizes_run_whose_spec_n_is_not_its_last_size(tmp_pat
     assert r.returncode == 2, r.stderr
     assert "spec 6:0: with --sizes 6:0.5,10:0.5, N is its last size, 10" in r.stderr
     assert not list((tmp_path / "out").glob("run_*.tar"))
+
+
+def test_device_env_keeps_compiled_programs_for_the_machines_later_commands():
+    show = ("source train/device_env.sh && "
+            "echo $JAX_COMPILATION_CACHE_DIR $JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
+    base = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    for given, expected in (({}, "/tmp/jax_cache 1"),
+                            ({"JAX_COMPILATION_CACHE_DIR": "elsewhere"}, "elsewhere 1")):
+        r = subprocess.run(["bash", "-c", show], cwd=ROOT, env=dict(base, NO_WHEELS="1", **given),
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.split("\n")[-2] == expected
