@@ -377,13 +377,13 @@ def _model_meta(model: str) -> dict:
 
 
 def pooling() -> list[str]:
-    """The attention-pooled probers (network.pooling="attention", a network for every N) at the N they
-    were trained at and at others, beside the paper's flattened network at the same N."""
+    """The size-independent probers (network.pooling "attention" or "relational", a network for every N)
+    at the N they were trained at and at others, beside the paper's flattened network at the same N."""
     rows = []
     for path in sorted(glob.glob(os.path.join(ROOT, "models", "*", "meta.json"))):
         model = os.path.basename(os.path.dirname(path))
         meta = _model_meta(model)
-        if meta["ppo"]["network"].get("pooling", "flatten") != "attention":
+        if meta["ppo"]["network"].get("pooling", "flatten") not in ("attention", "relational"):
             continue
         steps = lineage_env_steps(meta)
         found = sorted(glob.glob(os.path.join(ROOT, "eval", "results", model, "summary_*.json")))
