@@ -165,23 +165,32 @@ def fit(counts_trace: np.ndarray, leader: np.ndarray, every: int, window: int,
         name: [stop_threshold(posterior_trace(params, counts_trace, name), leader, p) for p in targets]
         for name in ESTIMATES}
     if learned is not None:
-        log_p = np.log(np.maximum(np.asarray(learned, np.float64), LOG_FLOOR))
+        log_p = _log_probabilities(learned)
         params["head_beta"] = [float(fit_conditional_logit(lp[..., None], leader)[0]) for lp in log_p]
         for name, p_trace in ((LEARNED, np.asarray(learned, np.float64)),
-                              (LEARNED_SCALED, scaled_head(params, learned))):
+                              (LEARNED_SCALED, _temperature_scaled(params["head_beta"], log_p))):
             params["stop_thresholds"][name] = [stop_threshold(p_trace, leader, p) for p in targets]
     return params
+
+
+def _log_probabilities(learned: np.ndarray) -> np.ndarray:
+    """log P (T', B, N) float64 of a recorded posterior, each probability floored at ``LOG_FLOOR``."""
+    return np.log(np.maximum(np.asarray(learned, np.float64), LOG_FLOOR))
+
+
+def _temperature_scaled(beta, log_p: np.ndarray) -> np.ndarray:
+    """softmax(beta_b log P_i) in each time bin b: beta (at least T',), log_p (T', B, N) -> float64."""
+    beta = np.asarray(beta, np.float64)
+    if len(beta) < log_p.shape[0]:
+        raise ValueError(f"the learned estimate's trace has {log_p.shape[0]} rows, more than the "
+                         f"{len(beta)} time bins the calibration was fitted on")
+    return softmax(beta[: log_p.shape[0], None, None] * log_p)
 
 
 def scaled_head(params: dict, learned: np.ndarray) -> np.ndarray:
     """``LEARNED_SCALED``: a prober's own posterior (T', B, N) temperature-scaled with the fitted
     ``params["head_beta"]`` (T',) -> (T', B, N) float64, softmax(beta_b log P_i) in each time bin b."""
-    beta = np.asarray(params["head_beta"], np.float64)
-    if len(beta) < np.shape(learned)[0]:
-        raise ValueError(f"the learned estimate's trace has {np.shape(learned)[0]} rows, more than the "
-                         f"{len(beta)} time bins the calibration was fitted on")
-    log_p = np.log(np.maximum(np.asarray(learned, np.float64), LOG_FLOOR))
-    return softmax(beta[: log_p.shape[0], None, None] * log_p)
+    return _temperature_scaled(params["head_beta"], _log_probabilities(learned))
 
 
 def posterior_trace(params: dict, counts_trace: np.ndarray,

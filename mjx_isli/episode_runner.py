@@ -171,10 +171,11 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
         raise ValueError(f"--every={every} is invalid: must be an integer >= 1 that divides the episode "
                          f"length, episode.length={length} control steps")
     counts_dtype = None if every is None else counts_trace_dtype(length)
-    if record_estimate and (every is None or not getattr(prober, "leader_estimate", False)):
+    if record_estimate and every is None:
+        raise ValueError("record_estimate needs record_counts_every: it records at the same steps")
+    if record_estimate and not getattr(prober, "leader_estimate", False):
         raise ValueError(f"record_estimate needs record_counts_every and a prober with a leader head; "
-                         f"{prober.name} has none" if every is not None else
-                         "record_estimate needs record_counts_every: it records at the same steps")
+                         f"{prober.name} has none")
 
     # The carry is donated: each chunk's state buffers are reused for the next.
     @functools.partial(jax.jit, static_argnums=1, donate_argnums=0)
@@ -211,9 +212,8 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
         if record_belief:
             per_slot += length * env.n_agents * 4
         if every is not None:  # the kept trace, and one chunk's every-step counts before they are thinned
-            per_slot += (length // every + max(segments)) * env.n_agents * counts_dtype.itemsize
-            if record_estimate:
-                per_slot += (length // every + max(segments)) * env.n_agents * 4
+            per_row = counts_dtype.itemsize + (4 if record_estimate else 0)  # int counts, float32 estimate
+            per_slot += (length // every + max(segments)) * env.n_agents * per_row
         check_memory(n_episodes, per_slot, padded)
         c = init(key, padded, per_point, params)
         beliefs, traces, estimates, done = [], [], [], 0
@@ -222,9 +222,10 @@ def make_runner(env: IsliEnv, prober: Prober, chunk: int = 64, record_belief: bo
             if record_belief:
                 beliefs.append(rec["belief"])
             if every is not None:  # the rows of steps done + 1 .. done + steps that are multiples of k
-                traces.append(rec["counts"][(-done - 1) % every::every])
+                kept = slice((-done - 1) % every, None, every)
+                traces.append(rec["counts"][kept])
                 if record_estimate:
-                    estimates.append(rec["estimate"][(-done - 1) % every::every])
+                    estimates.append(rec["estimate"][kept])
             done += steps
             if progress is not None:
                 progress(steps)

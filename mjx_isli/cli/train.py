@@ -40,7 +40,7 @@ from mjx_isli.env import BACKENDS, make_env
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import PRESETS, ppo_from_dict, preset
 from mjx_isli.ppo.runner import run_meta, run_training
-from mjx_isli.ppo.sizes import SizeSchedule, check_network, make_multisize_train, parse_sizes
+from mjx_isli.ppo.sizes import SizeSchedule, make_multisize_train, parse_sizes
 from mjx_isli.ppo.train import env_spec, make_train
 from mjx_isli.wrappers import TrainingWrapper
 
@@ -125,10 +125,10 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     return scenario, ppo, args.backend or "pointmass", args.seed if args.seed is not None else 0
 
 
-def resolve_sizes(args: argparse.Namespace, ppo: Any) -> SizeSchedule | None:
+def resolve_sizes(args: argparse.Namespace) -> SizeSchedule | None:
     """The size schedule of ``--sizes``, or the resumed checkpoint's (None: a run at one N); ValueError
-    naming the flag where it is malformed, given with --n, differs from the resumed run's or meets a
-    network whose parameters do not fit every N."""
+    naming the flag where it is malformed, given with --n or differs from the resumed run's (a network
+    whose parameters do not fit every N is refused by ``make_multisize_train``, before any env is made)."""
     given = parse_sizes(args.sizes) if args.sizes is not None else None
     if args.resume is not None:
         stored = checkpoint.load_meta(args.resume).get("sizes")
@@ -136,15 +136,13 @@ def resolve_sizes(args: argparse.Namespace, ppo: Any) -> SizeSchedule | None:
         given = parse_sizes(stored) if stored is not None else None
     elif given is not None and args.n is not None:
         raise ValueError("--sizes and --n exclude each other: --sizes names every N of the run")
-    if given is not None:
-        check_network(ppo.network)
     return given
 
 
 def run(args: argparse.Namespace) -> int:
     start_distributed(args)  # before any other JAX call
     scenario, ppo, backend, seed = resolve_configs(args)
-    schedule = resolve_sizes(args, ppo)
+    schedule = resolve_sizes(args)
     if schedule is None:
         env = make_env(scenario, backend=backend)
         trainer = make_train(TrainingWrapper(env, stagger=True), ppo, env_spec(env, scenario))

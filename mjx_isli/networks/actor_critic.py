@@ -294,11 +294,11 @@ class ActorCritic(nn.Module):
         one step (obs (B, 2 (N + 1)), first (B,)) -> carry, dist, value, leader logits (..., N) (None
         without the leader head)."""
         enc, last, *evidence = carry
+        # the observation one step before; on an episode's first step the current one (no motion yet)
         if single:
             prev = jnp.where(first[..., None], obs, last)
         else:
             prev = jnp.where(first[..., None], obs, jnp.concatenate([last[None], obs[:-1]], axis=0))
-        # (an episode's first step: no motion yet)
         r = self._check(obs)
         features, tokens = self.pool(self.embed.rows(r), r, observations.rows(prev))
         enc, y = (self.encoder.step if single else self.encoder)(enc, features, first)
