@@ -87,7 +87,7 @@ def _record_device(meta_path: str, summaries: list[str]) -> None:
     write_json(meta_path, meta)
 
 
-CARD_ORDER = ("summary_random", "summary_sampled", "summary_leader", "summary_mjx")
+CARD_ORDER = ("summary_random", "summary_sampled", "summary_commit", "summary_leader", "summary_mjx")
 SIZED = re.compile(r"_n(\d+)\.json$")  # a run over several sizes: summary_random_n<N>.json, one per N
 
 

@@ -176,7 +176,7 @@ def card(model_dir: str, hardware: str, command: str, evals: list[str]) -> str:
                if s.get("transfer") else ""),
             "",
             f"- accuracy {s['accuracy']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
-            + (f"(actions {mode})" if " at T = " in mode else f"({mode or 'greedy'} actions)"),
+            + (f"({mode or 'greedy'} actions)" if mode in ("", "sampled") else f"(actions {mode})"),
             f"- return {s['return_mean']:.1f} +- {s['return_std']:.1f}"
             + (" (" + ", ".join(f"{k} {v:.0f}" for k, v in terms.items()) + ")" if terms else ""),
             f"- time to identification {tti:.1f} s (identified episodes)" if tti is not None

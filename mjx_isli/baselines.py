@@ -58,7 +58,18 @@ def shadow_point(world: jax.Array, idx: jax.Array) -> jax.Array:
     return p + SHADOW_OFFSET * out / jnp.maximum(jnp.linalg.norm(out), 1e-6)
 
 
+def shadow_accel(world: jax.Array, vel: jax.Array, idx: jax.Array) -> jax.Array:
+    """The prober's tracking acceleration that shadows agent ``idx`` of each env: world, vel (B, N + 1, 2)
+    m and m/s, idx (B,) int -> (B, 2) m/s^2."""
+    target = jax.vmap(shadow_point)(world, idx)
+    v_t = jnp.take_along_axis(vel, idx[:, None, None], axis=1)[:, 0]
+    return track(world[:, -1], vel[:, -1], target, v_t)
+
+
 class _Base:
+    """What every baseline shares: the scenario, the tracker's carry, finite-difference kinematics and the
+    action the env takes for an acceleration (also ``policy_prober.CommitProber``'s shadowing)."""
+
     privileged = False
 
     def __init__(self, cfg: ScenarioConfig, name: str):
@@ -99,9 +110,7 @@ class OracleProber(_Base):
 
     def act(self, carry, obs, first, env_state, key):
         world, vel = self._kinematics(carry, obs, first)
-        target = jax.vmap(shadow_point)(world, env_state.leader)
-        v_lead = jnp.take_along_axis(vel, env_state.leader[:, None, None], axis=1)[:, 0]
-        accel = track(world[:, -1], vel[:, -1], target, v_lead)
+        accel = shadow_accel(world, vel, env_state.leader)
         return carry.replace(prev_world=world), self._act(accel)
 
 
@@ -124,9 +133,7 @@ class ObserverProber(_Base):
         scored = jax.vmap(lambda s, w: observer.update(self.cfg, s, w))(st, world)
         st = select(first, fresh, scored)
         idx = jnp.argmax(st.log_lik, axis=-1).astype(jnp.int32)
-        target = jax.vmap(shadow_point)(world, idx)
-        v_t = jnp.take_along_axis(vel, idx[:, None, None], axis=1)[:, 0]
-        accel = track(world[:, -1], vel[:, -1], target, v_t)
+        accel = shadow_accel(world, vel, idx)
         return (tracker.replace(prev_world=world, target=idx), st), self._act(accel)
 
 
@@ -146,9 +153,7 @@ class _Shadow(_Base):
         ema = (1 - self.heading_smoothing) * carry.heading + self.heading_smoothing * centroid_v
         heading = jnp.where(first[:, None], 0.0, ema)
         idx = jax.vmap(self.choose)(world, heading)
-        target = jax.vmap(shadow_point)(world, idx)
-        v_t = jnp.take_along_axis(vel, idx[:, None, None], axis=1)[:, 0]
-        accel = track(world[:, -1], vel[:, -1], target, v_t)
+        accel = shadow_accel(world, vel, idx)
         return carry.replace(prev_world=world, heading=heading, target=idx), self._act(accel)
 
 
@@ -198,9 +203,7 @@ class ProbeInTurnProber(_Base):
         visits = carry.t + visit_over.astype(jnp.int32)
         best = jnp.argmax(scores, axis=-1).astype(jnp.int32)
         idx = jnp.where(visits < n, jnp.where(visit_over, (k + 1) % n, k), best)
-        target = jax.vmap(shadow_point)(world, idx)
-        v_t = jnp.take_along_axis(vel, idx[:, None, None], axis=1)[:, 0]
-        accel = track(world[:, -1], vel[:, -1], target, v_t)
+        accel = shadow_accel(world, vel, idx)
         carry = carry.replace(prev_world=world, heading=heading, target=idx,
                               timer=jnp.where(visit_over, 0, timer), scores=scores,
                               response=jnp.where(visit_over, 0.0, response), t=visits)

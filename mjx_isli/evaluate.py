@@ -51,22 +51,25 @@ def checkpoint_env(path: str, randomised: bool = False) -> tuple[dict[str, Any],
 
 
 def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample: bool = False,
-                transfer: bool = False, temperature: float | None = None):
+                transfer: bool = False, temperature: float | None = None, commit: float | None = None):
     """A baseline by name, or the trained policy of a checkpoint: greedy unless ``sample`` (at temperature
     1) or a sampling ``temperature`` is given; ``transfer``: the checkpoint may come from the other
-    backend."""
+    backend; ``commit``: a leader-head checkpoint that shadows its head's most likely leader once the
+    head is that sure (``policy_prober.CommitProber``)."""
     if (policy is None) == (checkpoint is None):
         raise ValueError("give exactly one of --policy NAME or --checkpoint PATH")
     if policy is not None:
-        if temperature is not None:
-            raise ValueError(f"--temperature={temperature!r} needs --checkpoint: baselines do not sample")
+        for flag, value in (("--temperature", temperature), ("--commit", commit)):
+            if value is not None:
+                raise ValueError(f"{flag}={value!r} needs --checkpoint: baselines have no policy or head")
         return make_baseline(policy, env.cfg)
     from mjx_isli.ppo.checkpoint import require_checkpoint
-    from mjx_isli.ppo.policy_prober import load_prober
+    from mjx_isli.ppo.policy_prober import CommitProber, load_prober
 
     sampled = sample or temperature is not None
-    return load_prober(require_checkpoint(checkpoint), env, greedy=not sampled, transfer=transfer,
-                       temperature=1.0 if temperature is None else temperature)
+    prober = load_prober(require_checkpoint(checkpoint), env, greedy=not sampled, transfer=transfer,
+                         temperature=1.0 if temperature is None else temperature)
+    return prober if commit is None else CommitProber(prober, commit, env.cfg)
 
 
 def evaluate(env: IsliEnv, prober, episodes: int, seed: int = 0, chunk: int = 64, record_belief: bool = False,

@@ -146,11 +146,15 @@ def training_stages(model: str, root: Path = ROOT) -> list[list[dict[str, Any]]]
 def sampling_label(summary: dict[str, Any]) -> str:
     """How the prober of an ``isli eval`` summary chose its actions: greedy ``""``; sampled as trained,
     ``"sampled"``; sampled at another temperature T, ``"sampled at T = 2"``. A summary without
-    ``temperature`` sampled at 1 (``--sample`` was the only way to sample when it was written)."""
-    if not summary.get("sample"):
-        return ""
+    ``temperature`` sampled at 1 (``--sample`` was the only way to sample when it was written). A prober
+    that committed to its leader head's estimate (``isli eval --commit P``): "greedy, committing at p = P" (or
+    the sampled label before the comma)."""
     t = summary.get("temperature")
-    return "sampled" if t is None or t == 1.0 else f"sampled at T = {t:g}"
+    label = ("" if not summary.get("sample") else "sampled" if t is None or t == 1.0
+             else f"sampled at T = {t:g}")
+    if summary.get("commit") is not None:
+        label = f"{label or 'greedy'}, committing at p = {summary['commit']:g}"
+    return label
 
 
 def backend_label(summary: dict[str, Any]) -> str:

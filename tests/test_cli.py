@@ -42,6 +42,8 @@ def test_a_result_records_its_command_without_the_machines_folders(tmp_path):
     (["eval", "--policy", "oracle", "--heartbeat-timeout", "30"], "need --distributed"),
     (["eval", "--policy", "oracle", "--temperature", "0.5"], "--temperature"),
     (["eval", "--checkpoint", N6, "--temperature", "0"], "--temperature"),
+    (["eval", "--policy", "oracle", "--commit", "0.9"], "--commit"),
+    (["eval", "--checkpoint", N6, "--commit", "0.9"], "--commit needs a prober with a leader head"),
     (["rollout", "--set", "mjx.robot=tracks"], "mjx.robot"),
     (["rollout", "--set", "mjx.robot=wheels", "--set", "mjx.actuation=velocity"], "mjx.actuation"),
     (["rollout", "--set", "mjx.wheels.sim_dt=0.03"], "mjx.wheels.sim_dt"),

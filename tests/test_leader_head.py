@@ -1,6 +1,8 @@
 """The leader head: its evidence recurrence and summary by hand, the network's order equivariance and
-step/rollout agreement, the loss, and the trainer feeding it the true leader of a point-mass swarm."""
+step/rollout agreement, the loss, the trainer feeding it the true leader of a point-mass swarm, and the
+prober that commits to its estimate."""
 
+import dataclasses
 import functools
 
 import jax
@@ -156,3 +158,53 @@ def test_the_episode_runner_records_the_heads_posterior(pointmass_rollout):
     assert np.abs(np.diff(est, axis=0)).max() > 0  # it moves as the episode goes on
     with pytest.raises(ValueError, match="leader head"):
         make_runner(env, make_baseline("oracle", env.cfg), record_counts_every=4, record_estimate=True)
+
+
+def test_commit_prober_probes_until_its_head_is_sure_then_shadows_its_most_likely_leader(head_net):
+    from mjx_isli import baselines
+    from mjx_isli.ppo.policy_prober import CommitProber, NetworkProber
+
+    net, params = head_net
+    cfg = default_config(3, **{"prober.action_bins": 5})
+    prober = NetworkProber(net, params, greedy=True, name="head")
+    obs = _walk(jax.random.PRNGKey(5), 4, 2, 4)
+    first = jnp.zeros((4, 2), bool).at[0].set(True)
+    key = jax.random.PRNGKey(0)
+    never, at_once = CommitProber(prober, 1.0, cfg), CommitProber(prober, 1e-3, cfg)
+    assert never.name == "head-commit1" and never.greedy and never.leader_estimate
+    c_net, c_never, c_once = prober.init_carry(2), never.init_carry(2), at_once.init_carry(2)
+    tracker = baselines._Base(cfg, "tracker")
+    prev = tracker.init_carry(2)
+    for t in range(4):
+        c_net, a_net, post = prober.act_with_estimate(c_net, obs[t], first[t], None, key)
+        c_never, a_never, post_never = never.act_with_estimate(c_never, obs[t], first[t], None, key)
+        c_once, a_once = at_once.act(c_once, obs[t], first[t], None, key)
+        # a peak of 1 is never reached by a softmax: the policy acts throughout, the network unchanged
+        np.testing.assert_array_equal(a_never, a_net)
+        np.testing.assert_allclose(post_never, post, rtol=1e-6)
+        assert not np.asarray(c_never[2]).any() and np.asarray(c_once[2]).all()
+        # any peak passes 1e-3: from the first step it shadows the head's argmax with the tracking law
+        world, vel = tracker._kinematics(prev, obs[t], first[t])
+        leader = jnp.argmax(post, axis=-1).astype(jnp.int32)
+        np.testing.assert_array_equal(a_once, tracker._act(baselines.shadow_accel(world, vel, leader)))
+        np.testing.assert_array_equal(c_once[1].target, leader)
+        prev = prev.replace(prev_world=world)
+    # a new episode starts uncommitted
+    _, _, committed = at_once.act_with_estimate(c_once, obs[0], jnp.ones(2, bool), None, key)[0]
+    assert np.asarray(committed).all()  # 1e-3 is reached again at once
+    c_reset = CommitProber(prober, 0.999, cfg).act_with_estimate(c_once, obs[0], jnp.ones(2, bool), None, key)
+    assert not np.asarray(c_reset[0][2]).any()
+
+
+def test_commit_needs_a_leader_head_and_a_probability(head_net):
+    from mjx_isli.ppo.policy_prober import CommitProber, NetworkProber
+
+    net, params = head_net
+    cfg = default_config(3)
+    prober = NetworkProber(net, params, greedy=True, name="head")
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(ValueError, match=r"--commit=.*\(0, 1\]"):
+            CommitProber(prober, bad, cfg)
+    plain = make_network(dataclasses.replace(HEAD.network, leader_head=False), *_bounds(4), "discrete", 5)
+    with pytest.raises(ValueError, match="--commit needs a prober with a leader head"):
+        CommitProber(NetworkProber(plain, None, greedy=True, name="plain"), 0.9, cfg)

@@ -153,6 +153,8 @@ def test_a_summary_names_how_its_prober_chose_its_actions():
     assert mode({"sample": True}) == "sampled"  # written when --sample was the only way to sample
     assert mode({"sample": True, "temperature": 1.0}) == "sampled"
     assert mode({"sample": True, "temperature": 2.0}) == "sampled at T = 2"
+    assert mode({"sample": False, "commit": 0.9}) == "greedy, committing at p = 0.9"
+    assert mode({"sample": True, "temperature": 1.0, "commit": 0.8}) == "sampled, committing at p = 0.8"
 
 
 def test_an_evaluation_sampled_at_a_temperature_reads_so(repo_script):

@@ -6,6 +6,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -72,6 +74,16 @@ def test_gpu_sweep_refuses_a_sizes_run_whose_spec_n_is_not_its_last_size(tmp_pat
     assert r.returncode == 2, r.stderr
     assert "spec 6:0: with --sizes 6:0.5,10:0.5, N is its last size, 10" in r.stderr
     assert not list((tmp_path / "out").glob("run_*.tar"))
+
+
+@pytest.mark.parametrize("commit", ["0", "1.5", "0.0", "high", ".8x"])
+def test_gpu_sweep_refuses_a_commit_threshold_that_is_no_probability(tmp_path, commit):
+    env = dict(os.environ, NO_WHEELS="1", PRESET="smoke", COMMIT=commit)
+    r = subprocess.run(["bash", "train/gpu_sweep.sh", str(tmp_path / "out"), "0.1", "6:0"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert f"COMMIT={commit} is invalid: a probability in (0, 1]" in r.stderr
+    assert not (tmp_path / "out").exists()
 
 
 def test_device_env_keeps_compiled_programs_for_the_machines_later_commands():

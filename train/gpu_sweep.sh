@@ -35,6 +35,8 @@
 # STEPS=150 M in 2.5 minutes on an H200 stopped at 92 M and scored 0.867 where its 0.8915 source had
 # finished its schedule (N = 20, not shipped).
 #
+# COMMIT=P (a network with a leader head, network.leader_head) adds a greedy evaluation that commits to
+# the head's estimate at probability P (`isli eval --commit P`: summary_commit.json; docs/PPO.md).
 # LEADER=K adds a greedy evaluation with the leader fixed as agent K (summary_leaderK.json and its
 # per-episode arrays, episodes_leaderK.npz: paper Fig. 4 from eval/figures.py); TRANSFER_RUN=1 evaluates
 # each point-mass run on the MJX backend as well (summary_mjx_transfer.json; about 80 s on an H100).
@@ -63,6 +65,10 @@ out=${1:?usage: train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]}
 minutes=${2:?usage: train/gpu_sweep.sh OUT_DIR MINUTES SPEC [SPEC ...]}
 shift 2
 episodes=${EPISODES:-10000}
+if [[ -n ${COMMIT:-} && ! $COMMIT =~ ^(0?\.[0-9]*[1-9][0-9]*|1(\.0*)?)$ ]]; then
+  echo "COMMIT=$COMMIT is invalid: a probability in (0, 1]" >&2
+  exit 2
+fi
 source train/device_env.sh || exit 2
 mkdir -p "$out"
 # the run's archive, written after training and again after each evaluation, so that a command stopped by
@@ -129,6 +135,7 @@ for spec in "$@"; do
   trained=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1])).get("sizes") or "")' "$ckpt/meta.json")
   for m in ${trained//,/ }; do [[ ${m%%:*} != "$n" ]] && modes+=("random_n${m%%:*}"); done
   [[ $backend == pointmass || -n ${SAMPLE_MJX:-} ]] && modes+=(sampled)
+  [[ -n ${COMMIT:-} ]] && modes+=(commit)
   [[ -n ${LEADER:-} ]] && modes+=("leader$LEADER")
   [[ $backend == pointmass && -n ${TRANSFER_RUN:-} ]] && modes+=(mjx_transfer)
   for mode in "${modes[@]}"; do
@@ -136,6 +143,7 @@ for spec in "$@"; do
     case $mode in
       random_n*) eval_n=${mode#random_n} ;;
       sampled) extra=(--sample) ;;
+      commit) extra=(--commit "$COMMIT") ;;
       leader*) extra=(--leader "$LEADER") ;;
       mjx_transfer) extra=(--transfer) eval_backend=mjx ;;
     esac

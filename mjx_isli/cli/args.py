@@ -86,7 +86,7 @@ def add_scenario_args(p: argparse.ArgumentParser,
 
 
 def add_prober_args(p: argparse.ArgumentParser) -> None:
-    """--checkpoint PATH | --policy NAME (exactly one), --sample, --temperature and --transfer."""
+    """--checkpoint PATH | --policy NAME (exactly one), --sample, --temperature, --transfer and --commit."""
     from mjx_isli.baselines import BASELINES
 
     src = p.add_mutually_exclusive_group(required=True)
@@ -97,6 +97,9 @@ def add_prober_args(p: argparse.ArgumentParser) -> None:
                    help="sample a checkpoint's actions at temperature T > 0 (logits / T; 1 is --sample)")
     p.add_argument("--transfer", action="store_true",
                    help="accept a checkpoint trained on the other backend (point mass <-> MJX transfer)")
+    p.add_argument("--commit", type=float, metavar="P",
+                   help="a checkpoint with a leader head: once the head's posterior names a leader at "
+                        "probability P or more, stop probing and shadow its most likely leader")
 
 
 def add_distributed_args(p: argparse.ArgumentParser, split: str) -> None:
@@ -171,12 +174,12 @@ def scenario_from_args(args: argparse.Namespace):
 
 
 def prober_from_args(args: argparse.Namespace, env: Any, transfer: bool | None = None):
-    """The prober of --checkpoint or --policy with --sample, --temperature and --transfer (``transfer``
-    instead of --transfer where given)."""
+    """The prober of --checkpoint or --policy with --sample, --temperature, --transfer and --commit
+    (``transfer`` instead of --transfer where given)."""
     from mjx_isli.evaluate import make_prober
 
     return make_prober(env, args.policy, args.checkpoint, args.sample,
-                       args.transfer if transfer is None else transfer, args.temperature)
+                       args.transfer if transfer is None else transfer, args.temperature, args.commit)
 
 
 def creation_record(args: argparse.Namespace) -> dict[str, Any]:
@@ -191,12 +194,13 @@ def creation_record(args: argparse.Namespace) -> dict[str, Any]:
 
 def run_record(args: argparse.Namespace, prober: Any, env: Any) -> dict[str, Any]:
     """How a summary's prober and scenario were chosen: its checkpoint, whether it ran on the other
-    backend, whether it sampled (as ``make_prober`` chose) and at which temperature, the --set
-    overrides, and the MJX robot model (``mjx.robot``; None on the point-mass backend), which a
-    checkpoint's own scenario may set without any override; and ``creation_record``."""
+    backend, whether it sampled (as ``make_prober`` chose) and at which temperature, its --commit
+    threshold, the --set overrides, and the MJX robot model (``mjx.robot``; None on the point-mass
+    backend), which a checkpoint's own scenario may set without any override; and ``creation_record``."""
     sample = args.checkpoint is not None and not prober.greedy
     return {"checkpoint": args.checkpoint, "transfer": bool(args.transfer and args.checkpoint),
             "sample": sample, "temperature": prober.temperature if sample else None,
+            "commit": args.commit,
             "overrides": list(args.set or []),
             "robot": env.cfg.mjx.robot if env.backend == "mjx" else None, **creation_record(args)}
 

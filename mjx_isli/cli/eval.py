@@ -83,6 +83,8 @@ def human_summary(summary: dict[str, Any], out: str | None) -> str:
         how.append(f"leader {summary['leader']}")
     if summary.get("sample"):
         how.append(f"sampled at temperature {summary['temperature']:g}")
+    if summary.get("commit") is not None:
+        how.append(f"committing at p = {summary['commit']:g}")
     lo, hi = summary["accuracy_ci95"]
     tti = summary["time_to_identification_s"]
     lines = [f"{summary['prober']} on {where}, {', '.join(how)}: "

@@ -4,6 +4,9 @@
     carry = prober.init_carry(batch_size)
     carry, action = prober.act(carry, obs, first, env_state, key)
 
+``CommitProber(prober, p, cfg)`` wraps a prober with a leader head: it probes with the policy until the
+head's posterior names a leader at probability p or more, then shadows the head's most likely leader.
+
 For export, ``prober.policy_fn`` is the one-step policy as a pure function of
 (params, carry, obs (B, N + 1, 2), first (B,)) -> (carry, env action (B, 2)), with ``prober.params``.
 """
@@ -11,13 +14,13 @@ For export, ``prober.policy_fn`` is the one-step policy as a pure function of
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_isli.config import check_temperature
+from mjx_isli.config import ScenarioConfig, check_temperature
 from mjx_isli.networks.actor_critic import (
     ActorCritic,
     init_params,
@@ -29,6 +32,9 @@ from mjx_isli.networks.actor_critic import (
 from mjx_isli.ppo import checkpoint
 from mjx_isli.ppo.config import ppo_from_dict
 from mjx_isli.ppo.rollout import act_distribution, choose_action, policy_step
+
+if TYPE_CHECKING:
+    from mjx_isli.baselines import TrackerCarry
 
 
 class NetworkProber:
@@ -76,6 +82,62 @@ class NetworkProber:
         """Greedy one step, pure in (params, carry, obs, first): -> carry, action (B, 2)."""
         carry, dist, _ = self.network.apply(params, carry, obs, first, method=ActorCritic.step)
         return carry, to_env_action(dist.mode(), self.network.action_mode)
+
+
+class CommitProber:
+    """A leader-head prober that stops probing once it is sure: the policy acts until the head's posterior
+    peak first reaches ``threshold``; from then to the episode's end the prober shadows the head's most
+    likely leader (re-chosen every step as the posterior moves) with the baselines' tracking law
+    (``baselines.shadow_accel``), the network still reading every observation.
+
+    Why: the counts rule scores where the prober spends its time, and the trained policy keeps probing
+    after its own head knows the answer (docs/PPO.md, "Committing to the head's estimate"). This is the
+    early-stop rule of ``isli calibrate`` (identified at confidence p) put into action, on the head's raw
+    posterior: at N = 30 that was underconfident (its claims at 0.9 right 95.9% of the time), so committing
+    at P claims a leader that is right at least a fraction P of the time there.
+    """
+
+    privileged = False
+    leader_estimate = True
+
+    def __init__(self, prober: NetworkProber, threshold: float, cfg: ScenarioConfig):
+        if not prober.leader_estimate:
+            raise ValueError(f"--commit needs a prober with a leader head (network.leader_head=true); "
+                             f"{prober.name} has none")
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"--commit={threshold!r} is invalid: a probability in (0, 1]")
+        # here, not at module level: baselines reaches the env and brax, which the report scripts that
+        # import mjx_isli.ppo (eval/model_card.py) do not load
+        from mjx_isli import baselines
+
+        self.prober, self.threshold, self._shadow_accel = prober, float(threshold), baselines.shadow_accel
+        self.tracker = baselines._Base(cfg, "tracker")
+        self.name = f"{prober.name}-commit{threshold:g}"
+
+    greedy = property(lambda self: self.prober.greedy)
+    temperature = property(lambda self: self.prober.temperature)
+
+    def init_carry(self, batch_size: int) -> tuple[Any, TrackerCarry, jax.Array]:
+        """(the network's carry, the tracker's, whether each env has committed (B,) bool)."""
+        return (self.prober.init_carry(batch_size), self.tracker.init_carry(batch_size),
+                jnp.zeros(batch_size, bool))
+
+    def act_with_estimate(self, carry: Any, obs: jax.Array, first: jax.Array, env_state: Any,
+                          key: jax.Array) -> tuple[Any, jax.Array, jax.Array]:
+        """``act`` and the head's posterior (B, N), as ``NetworkProber.act_with_estimate``."""
+        net, tracker, committed = carry
+        net, policy_action, posterior = self.prober.act_with_estimate(net, obs, first, env_state, key)
+        world, vel = self.tracker._kinematics(tracker, obs, first)
+        committed = (committed & ~first) | (jnp.max(posterior, axis=-1) >= self.threshold)
+        leader = jnp.argmax(posterior, axis=-1).astype(jnp.int32)
+        shadow = self.tracker._act(self._shadow_accel(world, vel, leader))
+        action = jnp.where(committed[:, None], shadow.astype(policy_action.dtype), policy_action)
+        return (net, tracker.replace(prev_world=world, target=leader), committed), action, posterior
+
+    def act(self, carry: Any, obs: jax.Array, first: jax.Array, env_state: Any,
+            key: jax.Array) -> tuple[Any, jax.Array]:
+        carry, action, _ = self.act_with_estimate(carry, obs, first, env_state, key)
+        return carry, action
 
 
 def load_prober(checkpoint_dir: str, env: Any, greedy: bool = True, name: str | None = None,
