@@ -9,6 +9,9 @@ Topics (ROS 2 names; DDS topic ``rt/<name>``, types in ros_msgs.py):
          CMD_STAMPED_TOPIC        geometry_msgs/TwistStamped  the same, stamped with the newest pose stamp it
                                                               was computed from (for latency measurements)
          BELIEF_TOPIC             std_msgs/Float32MultiArray  the belief over the leader, (N,), dim "robot"
+         ESTIMATE_TOPIC           std_msgs/Float32MultiArray  an export with a leader head: its posterior
+                                                              P(leader = i), (N,), dim "robot", once it has
+                                                              stepped (no writer for one without the head)
 
 Quality of service: writers reliable, keep last 10 (ROS 2's default profile); readers best effort, keep
 last 10, so that they match a reliable publisher and a best-effort (sensor-data) motion-capture bridge
@@ -35,6 +38,7 @@ POSE_TOPIC = "/robot{i}/pose"  # the rosbag2 logs' pose topic too (rosbag.POSE_T
 CMD_TOPIC = "/cmd_vel"
 CMD_STAMPED_TOPIC = "/cmd_vel_stamped"
 BELIEF_TOPIC = "/leader_belief"
+ESTIMATE_TOPIC = "/leader_estimate"
 FRAME_ID = "world"  # the poses' frame: the arena, origin at its centre, x along its width
 QOS_DEPTH = 10  # samples kept per topic; ROS 2's default profile (rmw_qos_profile_default)
 WAIT_POLL_S = 1e-3  # s (wall) between polls while the first poses are awaited; chosen here: the phase of the
@@ -101,6 +105,7 @@ class Topics:
     cmd: str = CMD_TOPIC
     cmd_stamped: str = CMD_STAMPED_TOPIC
     belief: str = BELIEF_TOPIC
+    estimate: str = ESTIMATE_TOPIC
 
 
 def percentiles(values_s: list[float]) -> dict[str, float]:
@@ -126,7 +131,9 @@ class ServeStats:
                 "missed_deadlines": self.missed_deadlines, "compute_ms": percentiles(self.compute_s),
                 "late_ms": percentiles(self.late_s), "rejected": dict(node.rejected),
                 "counts": None if last is None else last.counts.tolist(),
-                "belief": None if last is None else last.belief.tolist(), "status": node.status}
+                "belief": None if last is None else last.belief.tolist(),
+                "estimate": None if last is None or last.estimate is None else last.estimate.tolist(),
+                "status": node.status}
 
 
 def _pose_rows(msg: Any) -> np.ndarray:
@@ -147,6 +154,7 @@ def serve(node: ProberNode, dp: Any, topics: Topics, stats: ServeStats, time_sca
         readers = [(i, reader(dp, topics.pose.format(i=i), m.PoseStamped)) for i in range(n + 1)]
     cmd, cmd_stamped = writer(dp, topics.cmd, m.Twist), writer(dp, topics.cmd_stamped, m.TwistStamped)
     belief = writer(dp, topics.belief, m.Float32MultiArray)
+    estimate = writer(dp, topics.estimate, m.Float32MultiArray) if node.policy.leader_head else None
     layout = m.MultiArrayLayout(dim=[m.MultiArrayDimension(label="robot", size=n, stride=n)])
     period = node.cfg.period / time_scale  # wall s
     start = time.monotonic()
@@ -191,6 +199,8 @@ def serve(node: ProberNode, dp: Any, topics: Topics, stats: ServeStats, time_sca
         header = m.Header(stamp=m.stamp(max(tick.stamp, 0.0)), frame_id="base_link")
         cmd_stamped.write(m.TwistStamped(header=header, twist=twist))
         belief.write(m.Float32MultiArray(layout=layout, data=[float(b) for b in tick.belief]))
+        if estimate is not None and tick.estimate is not None:
+            estimate.write(m.Float32MultiArray(layout=layout, data=[float(p) for p in tick.estimate]))
         stats.ticks += 1
         stats.policy_steps += tick.stepped
         stats.compute_s.append(time.monotonic() - t0)

@@ -17,17 +17,25 @@ tuple of ``n_layers`` complex64 (P/2,) states (S5) or () (feed-forward). It comp
 followed by ``Categorical.mode`` / ``DiagGaussian.mode`` and ``to_env_action`` compute for one env (the
 greedy ``NetworkProber``; given a numpy ``rng``, a discrete export samples its heads instead, as
 ``isli eval --sample`` / ``--temperature`` do), in float32: bucketing and look-up-table embedding
-(embedding.py), the rows flattened or pooled by attention over the agents (``network.pooling``,
-pooling.py), the Dense projection, the S5 blocks x + GLU(GELU(SSM(LayerNorm(x)))) with the state
-zeroed before a ``first`` step (s5.py), or their feed-forward twins (actor_critic.py), then the actor
-MLP. The critic is not exported: acting does not read it.
+(embedding.py), the rows flattened, pooled by attention over the agents, or related to one another by
+self-attention and then pooled (``network.pooling``, pooling.py), the Dense projection, the S5 blocks
+x + GLU(GELU(SSM(LayerNorm(x)))) with the state zeroed before a ``first`` step (s5.py), or their
+feed-forward twins (actor_critic.py), then the actor MLP, which a relational network's leader head
+(``network.leader_head``, leader_head.py) feeds too. The critic is not exported: acting does not read it.
 
 Swarm size: a flattened policy (``network.pooling="flatten"``, the paper's) takes exactly the exported
-N + 1 = ``n_agents`` + 1 rows. An attention-pooled one (``"attention"``) takes any N >= 1, as the JAX
+N + 1 = ``n_agents`` + 1 rows. An attention-pooled or relational one (``"attention"``, ``"relational"``)
+takes any N >= 1, as the JAX
 network built by ``make_network`` for that N with the same parameters does: every agent row is bucketed
 within the exported agent-row bounds (the first row of obs_low/obs_high), the last row within the
 prober-row bounds (their last row). Where the exported agent rows have unequal bounds (no env of this
 project makes such bounds), it takes the exported N only.
+
+A relational policy's carry is (the S5 states, the previous observation (N + 1, 2) float32 or None) and,
+with the leader head, its evidence (N, C) float32 or None as a third entry: ``reset`` leaves the last two
+None, so an episode's first step must say ``first=True``, and N may change only at such a step.
+``step_with_estimate`` returns the leader head's posterior P(leader = i | observations so far) (N,)
+beside the action, the estimate that ``isli eval --commit`` acts on.
 
 File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float32 arrays and no pickles
 (``np.load(allow_pickle=False)`` reads it), written atomically (``atomic.atomic_write``):
@@ -40,7 +48,8 @@ File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float
   embed.table                   (E, n_e) the look-up table; F = n_e ("grid") or 2 n_e ("coordinate")
                                 features per observation row
   encoder.proj.kernel, .bias    (M, H), (H,); M = (N + 1) F, the rows flattened (network.pooling
-                                "flatten", or absent), or K D + F, the attention pooling's output
+                                "flatten", or absent), K D + F, the attention pooling's output, or
+                                K D + F + 2, the relational pooling's (with the prober's displacement)
   attention pooling (network.pooling "attention"; D = token_dim, K = n_queries, n_h = n_heads, d = D / n_h;
   the flax shapes of ``AttentionPooling``):
   pool.token_in.kernel, .bias   (2 F, D), (D,) on each agent's token [its row, the prober's row], GELU
@@ -49,6 +58,19 @@ File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float
   pool.value.kernel, .bias      (D, n_h, d), (n_h, d)
   pool.queries                  (K, n_h, d) the learnt queries (softmax(q . k / sqrt(d)) over the agents)
   pool.out.kernel, .bias        (n_h, d, D), (D,) each query's heads -> D features
+  relational pooling (network.pooling "relational": the attention pooling's arrays, with pool.token_in
+  (2 F + 9, D) on [its row, the prober's row, the nine motion features of ``pooling.motion_features``],
+  pool.token_hidden with no GELU after it, and between them and the pooling, flax shapes kept):
+  pool.relation_<b>.norm_attn.scale, .bias, .norm_mlp.scale, .bias   (D,) each block's LayerNorms
+  pool.relation_<b>.attn.query|key|value.kernel, .bias   (D, n_h, d), (n_h, d) self-attention among agents
+  pool.relation_<b>.attn.out.kernel, .bias   (n_h, d, D), (D,)
+  pool.relation_<b>.mlp_in.kernel, .bias, .mlp_out.kernel, .bias   (D, 2 D), (2 D,), (2 D, D), (D,)
+  pool.norm_out.scale, .bias    (D,) LayerNorm of the agent tokens before the pooling
+  leader head (network.leader_head; C = evidence_dim):
+  leader.evidence_in.kernel, .bias   (D, C), (C,)
+  leader.decay                  (C,) lambda = sigmoid(decay_logit), computed by JAX at export time
+  leader.logit_hidden.kernel, .bias   (D + C, D), (D,) on [token, evidence], GELU
+  leader.logit_out.kernel, .bias     (D, 1), (1,) one logit per agent
   encoder.layers_<l>.norm.scale, .norm.bias   (H,) LayerNorm
   S5 (network.memory):
   encoder.layers_<l>.lambda_bar (P/2, 2) (re, im) of Lambda_bar = exp(Lambda Delta), Re(Lambda) clipped
@@ -61,8 +83,9 @@ File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float
   feed-forward (not network.memory):
   encoder.layers_<l>.dense.kernel, .dense.bias   (H, H), (H,) the Dense layer in the SSM's place
   encoder.layers_<l>.gate.kernel, .gate.bias     (H, H), (H,) the GLU gate
-  actor.dense_<j>.kernel, .bias the actor MLP, tanh between layers; the last gives 2 action_bins logits
-                                (discrete) or 2 pre-tanh means (continuous)
+  actor.dense_<j>.kernel, .bias the actor MLP, tanh between layers, on the encoder's output (and, with
+                                the leader head, its summary: 3 more inputs); the last gives 2 action_bins
+                                logits (discrete) or 2 pre-tanh means (continuous)
 The interleaved layouts let one real matmul replace the two of ``s5._input_drive`` and ``s5._readout``
 (the factor 2 is a power of two, so folding it into C is exact); the sums then run in another order than
 JAX's, which moves the outputs by float32 rounding only (tests/test_deploy.py bounds it).
@@ -91,9 +114,9 @@ META_FIELDS = ("kind", "format", "n_agents", "obs_low", "obs_high", "action_mode
                "accel_bins", "max_accel", "prober_max_speed", "ctrl_dt", "network", "source")
 NETWORK_FIELDS = ("memory", "embedding", "n_buckets", "embed_dim", "d_model", "ssm_size", "n_layers",
                   "actor_hidden")  # network.pooling is optional: exports made before it existed flatten
-EXPORTED_POOLINGS = tuple(p for p in POOLINGS if p != "relational")  # what NumpyPolicy implements; the
-# relational network (pooling.RelationalPooling) acts through JAX only
-ATTENTION_FIELDS = ("token_dim", "n_queries", "n_heads")  # required where network.pooling is "attention"
+ATTENTION_FIELDS = ("token_dim", "n_queries", "n_heads")  # required where network.pooling pools by attention
+RELATIONAL_FIELDS = ("relation_blocks", "displacement_scale", "leader_head")  # and where it is "relational"
+MOTION_FEATURES = 9  # per-agent continuous features of pooling.motion_features
 
 
 def pooling_of(meta: Mapping[str, Any]) -> str:
@@ -108,10 +131,13 @@ def array_shapes(meta: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     n_e, h, p = net["embed_dim"], net["d_model"], net["ssm_size"]
     f = n_e if net["embedding"] == "grid" else 2 * n_e  # features per embedded row
     shapes = {"embed.table": (net["n_buckets"], n_e)}
-    if pooling_of(meta) == "attention":
+    pool = pooling_of(meta)
+    n_summary = 0  # the leader head's summary beside the encoder's output, read by the actor
+    if pool in ("attention", "relational"):
         d_tok, k, heads = net["token_dim"], net["n_queries"], net["n_heads"]
         split = (heads, d_tok // heads)
-        shapes.update({"pool.token_in.kernel": (2 * f, d_tok), "pool.token_in.bias": (d_tok,),
+        token_in = 2 * f + (MOTION_FEATURES if pool == "relational" else 0)
+        shapes.update({"pool.token_in.kernel": (token_in, d_tok), "pool.token_in.bias": (d_tok,),
                        "pool.token_hidden.kernel": (d_tok, d_tok), "pool.token_hidden.bias": (d_tok,),
                        "pool.key.kernel": (d_tok, *split), "pool.key.bias": split,
                        "pool.value.kernel": (d_tok, *split), "pool.value.bias": split,
@@ -120,6 +146,25 @@ def array_shapes(meta: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
         n_in = k * d_tok + f
     else:
         n_in = rows * f
+    if pool == "relational":
+        for b in range(net["relation_blocks"]):
+            pre = f"pool.relation_{b}."
+            for norm in ("norm_attn", "norm_mlp"):
+                shapes.update({f"{pre}{norm}.scale": (d_tok,), f"{pre}{norm}.bias": (d_tok,)})
+            for proj in ("query", "key", "value"):
+                shapes.update({f"{pre}attn.{proj}.kernel": (d_tok, *split), f"{pre}attn.{proj}.bias": split})
+            shapes.update({pre + "attn.out.kernel": (*split, d_tok), pre + "attn.out.bias": (d_tok,),
+                           pre + "mlp_in.kernel": (d_tok, 2 * d_tok), pre + "mlp_in.bias": (2 * d_tok,),
+                           pre + "mlp_out.kernel": (2 * d_tok, d_tok), pre + "mlp_out.bias": (d_tok,)})
+        shapes.update({"pool.norm_out.scale": (d_tok,), "pool.norm_out.bias": (d_tok,)})
+        n_in += 2  # the prober's own displacement
+        if net["leader_head"]:
+            c = net["evidence_dim"]
+            shapes.update({"leader.evidence_in.kernel": (d_tok, c), "leader.evidence_in.bias": (c,),
+                           "leader.decay": (c,), "leader.logit_hidden.kernel": (d_tok + c, d_tok),
+                           "leader.logit_hidden.bias": (d_tok,), "leader.logit_out.kernel": (d_tok, 1),
+                           "leader.logit_out.bias": (1,)})
+            n_summary = 3
     shapes.update({"encoder.proj.kernel": (n_in, h), "encoder.proj.bias": (h,)})
     for layer in range(net["n_layers"]):
         pre = f"encoder.layers_{layer}."
@@ -131,11 +176,22 @@ def array_shapes(meta: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
         else:
             shapes.update({pre + "dense.kernel": (h, h), pre + "dense.bias": (h,)})
     n_out = 2 * int(meta["action_bins"]) if meta["action_mode"] == "discrete" else 2
-    widths = [h, *net["actor_hidden"], n_out]
+    widths = [h + n_summary, *net["actor_hidden"], n_out]
     for j, (w_in, w_out) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
         shapes[f"actor.dense_{j}.kernel"] = (w_in, w_out)
         shapes[f"actor.dense_{j}.bias"] = (w_out,)
     return shapes
+
+
+def _flat(prefix: str, tree: Mapping[str, Any]) -> dict[str, Any]:
+    """A nested parameter dict as {"prefix.a.b.leaf": array}: the flax names and shapes kept."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            out.update(_flat(f"{prefix}.{key}", value))
+        else:
+            out[f"{prefix}.{key}"] = value
+    return out
 
 
 # -- export (JAX) ------------------------------------------------------------------------------------
@@ -150,17 +206,14 @@ def export_arrays(network: Any, params: Any, scenario: Any,
     """What an export file holds, for an ``ActorCritic`` ``network`` with ``params`` acting in
     ``scenario`` (a ``ScenarioConfig``: the action-bin accelerations, speed clip and control step come
     from it); ``source`` is stored as the metadata's ``source``. Needs JAX. ValueError where a flattened
-    network's N is not the scenario's (an attention-pooled one acts at any N: its export records the N it
-    was built for, and the scenario's swarm size is not read)."""
+    network's N is not the scenario's (an attention-pooled or relational one acts at any N: its export
+    records the N it was built for, and the scenario's swarm size is not read)."""
     import jax
 
     from mjx_isli.actions import bin_values
     from mjx_isli.networks.actor_critic import size_independent
 
     cfg = network.cfg
-    if cfg.pooling not in EXPORTED_POOLINGS:
-        raise ValueError(f"network.pooling={cfg.pooling!r} has no NumPy export: NumpyPolicy implements "
-                         f"{EXPORTED_POOLINGS}")
     n_agents = len(network.obs_low) - 1
     if not size_independent(cfg) and scenario.swarm.n_agents != n_agents:
         raise ValueError(f"scenario swarm.n_agents={scenario.swarm.n_agents} does not match the network's "
@@ -178,10 +231,12 @@ def export_arrays(network: Any, params: Any, scenario: Any,
     enc = p["encoder"]
     out = {"embed.table": p["embed"]["table"]["embedding"], "encoder.proj.kernel": enc["proj"]["kernel"],
            "encoder.proj.bias": enc["proj"]["bias"]}
-    if cfg.pooling == "attention":  # AttentionPooling's names, flax shapes kept
-        out["pool.queries"] = p["pool"]["queries"]
-        out.update({f"pool.{name}.{leaf}": p["pool"][name][leaf] for name in
-                    ("token_in", "token_hidden", "key", "value", "out") for leaf in ("kernel", "bias")})
+    if cfg.pooling in ("attention", "relational"):  # the pooling modules' names, flax shapes kept
+        out.update(_flat("pool", p["pool"]))
+    if cfg.leader_head:  # the decay as the network applies it, sigmoid(decay_logit), by JAX
+        head = dict(p["leader"])
+        out["leader.decay"] = jax.nn.sigmoid(head.pop("decay_logit"))
+        out.update(_flat("leader", head))
     if cfg.memory:
         # discretised by the same jitted code that the JAX policy runs (S5SSM.system)
         systems = jax.device_get(jax.jit(lambda v: network.apply(v, method=_ssm_systems))(params))
@@ -239,8 +294,8 @@ def export_policy(checkpoint_dir: str, out_path: str) -> dict[str, Any]:
 
 def _layer_norm(x: np.ndarray, scale: np.ndarray, bias: np.ndarray) -> np.ndarray:
     """flax ``nn.LayerNorm`` (use_fast_variance: var = E[x^2] - E[x]^2, clipped at 0) over the last axis."""
-    mean = x.mean()
-    var = max(np.float32((x * x).mean() - mean * mean), np.float32(0.0))
+    mean = x.mean(-1, keepdims=True)
+    var = np.maximum((x * x).mean(-1, keepdims=True) - mean * mean, np.float32(0.0))
     return (x - mean) * (np.float32(1.0) / np.sqrt(var + np.float32(LAYER_NORM_EPS)) * scale) + bias
 
 
@@ -253,6 +308,21 @@ def _gelu(x: np.ndarray) -> np.ndarray:
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     """The logistic function as 0.5 (1 + tanh(x / 2)): equal to 1 / (1 + e^-x), without its overflow."""
     return np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.5) * x))
+
+
+def _softmax(x: np.ndarray) -> np.ndarray:
+    """Softmax over the last axis."""
+    z = np.exp(x - x.max(-1, keepdims=True))
+    return z / z.sum(-1, keepdims=True)
+
+
+def _check_int_fields(name: str, net: Mapping[str, Any], fields: tuple[str, ...]) -> None:
+    for field in fields:
+        if field not in net:
+            raise ValueError(f"{name}: meta field 'network.{field}' is missing")
+        v = net[field]
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name}: meta field network.{field}={v!r} is invalid: must be an integer >= 1")
 
 
 class NumpyPolicy:
@@ -285,20 +355,30 @@ class NumpyPolicy:
             if field not in net:
                 raise ValueError(f"{name}: meta field 'network.{field}' is missing")
         pool = pooling_of(meta)
-        if pool not in EXPORTED_POOLINGS:
+        if pool not in POOLINGS:
             raise ValueError(f"{name}: meta field network.pooling={pool!r} is invalid: must be one of "
-                             f"{EXPORTED_POOLINGS}")
-        if pool == "attention":
-            for field in ATTENTION_FIELDS:
-                if field not in net:
-                    raise ValueError(f"{name}: meta field 'network.{field}' is missing")
-                v = net[field]
-                if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                    raise ValueError(f"{name}: meta field network.{field}={v!r} is invalid: must be an "
-                                     "integer >= 1")
+                             f"{POOLINGS}")
+        if pool in ("attention", "relational"):
+            _check_int_fields(name, net, ATTENTION_FIELDS)
             if net["token_dim"] % net["n_heads"]:
                 raise ValueError(f"{name}: meta field network.token_dim={net['token_dim']} is invalid: "
                                  f"must be divisible by network.n_heads={net['n_heads']}")
+        self.leader_head = False
+        if pool == "relational":
+            for field in RELATIONAL_FIELDS:
+                if field not in net:
+                    raise ValueError(f"{name}: meta field 'network.{field}' is missing")
+            _check_int_fields(name, net, ("relation_blocks",))
+            scale = net["displacement_scale"]
+            if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
+                raise ValueError(f"{name}: meta field network.displacement_scale={scale!r} is invalid: must "
+                                 "be a number > 0 (m per control step)")
+            if not isinstance(net["leader_head"], bool):
+                raise ValueError(f"{name}: meta field network.leader_head={net['leader_head']!r} is invalid: "
+                                 "must be true or false")
+            self.leader_head = net["leader_head"]
+            if self.leader_head:
+                _check_int_fields(name, net, ("evidence_dim",))
         for key, shape in array_shapes(meta).items():
             if key not in arrays:
                 raise ValueError(f"{name}: array {key!r} is missing")
@@ -319,12 +399,12 @@ class NumpyPolicy:
         self.obs_low = np.asarray(meta["obs_low"], np.float32)
         self.obs_span = np.asarray(meta["obs_high"], np.float32) - self.obs_low  # as in bucketize
         # any N: one bound for every agent row (the first), one for the prober row (the last)
-        self.any_n = self.pooling == "attention" and bool((self.obs_low[:-1] == self.obs_low[0]).all()
-                                                          and (self.obs_span[:-1] == self.obs_span[0]).all())
+        self.any_n = pool != "flatten" and bool((self.obs_low[:-1] == self.obs_low[0]).all()
+                                                and (self.obs_span[:-1] == self.obs_span[0]).all())
         self.accel_bins = np.asarray(meta["accel_bins"], np.float32)
         a = {k: np.ascontiguousarray(arrays[k]) for k in array_shapes(meta)}
         self.table, self.proj = a["embed.table"], (a["encoder.proj.kernel"], a["encoder.proj.bias"])
-        if self.pooling == "attention":
+        if pool != "flatten":
             heads, d_tok = int(net["n_heads"]), int(net["token_dim"])
             pa = {k[len("pool."):]: v for k, v in a.items() if k.startswith("pool.")}
             self.pool_mlp = [(pa[f"{n}.kernel"], pa[f"{n}.bias"]) for n in ("token_in", "token_hidden")]
@@ -334,6 +414,26 @@ class NumpyPolicy:
             self.pool_queries = pa["queries"]  # (K, n_h, d)
             self.pool_out = (pa["out.kernel"].reshape(d_tok, d_tok), pa["out.bias"])
             self.head_scale = np.float32(math.sqrt(d_tok // heads))  # sqrt(d), as attention_pool
+        if pool == "relational":
+            self.displacement_scale = np.float32(net["displacement_scale"])
+            self.relation = []  # per block: norms, (query, key, value) and out as matrices, the MLP
+            for b in range(int(net["relation_blocks"])):
+                blk = {k[len(f"relation_{b}."):]: v for k, v in pa.items() if k.startswith(f"relation_{b}.")}
+                qkv = [(blk[f"attn.{n}.kernel"].reshape(d_tok, d_tok), blk[f"attn.{n}.bias"].reshape(-1))
+                       for n in ("query", "key", "value")]
+                self.relation.append(((blk["norm_attn.scale"], blk["norm_attn.bias"]), qkv,
+                                      (blk["attn.out.kernel"].reshape(d_tok, d_tok), blk["attn.out.bias"]),
+                                      (blk["norm_mlp.scale"], blk["norm_mlp.bias"]),
+                                      [(blk[f"{n}.kernel"], blk[f"{n}.bias"])
+                                       for n in ("mlp_in", "mlp_out")]))
+            self.heads = heads
+            self.norm_out = (pa["norm_out.scale"], pa["norm_out.bias"])
+        if self.leader_head:
+            self.evidence_dim = int(net["evidence_dim"])
+            self.evidence_in = (a["leader.evidence_in.kernel"], a["leader.evidence_in.bias"])
+            self.decay = a["leader.decay"]
+            self.logit_mlp = [(a[f"leader.{n}.kernel"], a[f"leader.{n}.bias"])
+                              for n in ("logit_hidden", "logit_out")]
         self.layers = []
         for i in range(self.n_layers):
             pre = f"encoder.layers_{i}."
@@ -358,40 +458,61 @@ class NumpyPolicy:
             raise ValueError(f"{path!r} is not an isli policy export (no npz archive: {e})") from None
         return cls(arrays, name=repr(path))
 
-    def reset(self) -> tuple[np.ndarray, ...]:
+    def reset(self) -> tuple:
         """The carry at the start of an episode: ``n_layers`` zero complex64 (P/2,) states, () if
-        feed-forward (``initial_carry`` for one env)."""
-        return tuple(np.zeros(self.half, np.complex64) for _ in range(self.n_layers)) if self.memory else ()
+        feed-forward (``initial_carry`` for one env); for a relational policy (those states, None) and,
+        with the leader head, a third None: the previous observation and the evidence, which the first
+        step sets."""
+        states = tuple(np.zeros(self.half, np.complex64) for _ in range(self.n_layers)) if self.memory else ()
+        if self.pooling != "relational":
+            return states
+        return (states, None, None) if self.leader_head else (states, None)
 
     def _check(self, carry: tuple, obs: np.ndarray, first: Any) -> None:
         if not isinstance(first, bool | np.bool_):
             raise ValueError(f"first must be a bool, got {type(first).__name__}")
+        kind = "attention-pooled" if self.pooling == "attention" else "relational"
         if self.any_n:
             if obs.ndim != 2 or obs.shape[0] < 2 or obs.shape[1] != 2:
                 raise ValueError(f"obs has shape {obs.shape}, expected (N + 1, 2) for any N >= 1 (this "
-                                 "policy is attention-pooled; N + 1 rows of x, y: the swarm relative to the "
+                                 f"policy is {kind}; N + 1 rows of x, y: the swarm relative to the "
                                  "prober, then the prober's position)")
         elif obs.shape != self.obs_shape:
-            why = ("its agent rows have unequal bounds" if self.pooling == "attention" else
+            why = (f"it is {kind} but its agent rows have unequal bounds" if self.pooling != "flatten" else
                    "a flattened policy fits the exported swarm size only")
             raise ValueError(f"obs has shape {obs.shape}, expected {self.obs_shape} (N + 1 rows of x, y: "
                              f"the swarm relative to the prober, then the prober's position; "
                              f"N={self.n_agents}: {why})")
         if not np.isfinite(obs).all():
             raise ValueError("obs has non-finite entries")
+        states = carry
+        if self.pooling == "relational":
+            want = 3 if self.leader_head else 2
+            if not isinstance(carry, tuple) or len(carry) != want:
+                raise ValueError(f"carry must be a tuple of {want} entries (from reset() or step()): the S5 "
+                                 "states, the previous observation" + (" and the leader head's evidence"
+                                                                       if self.leader_head else ""))
+            states, last = carry[0], carry[1]
+            if not first and (last is None or np.shape(last) != obs.shape):
+                raise ValueError(f"first=False, but the carry holds no previous observation of shape "
+                                 f"{obs.shape}: an episode, and a new swarm size, start with first=True")
+            if self.leader_head and not first and np.shape(carry[2]) != (obs.shape[0] - 1, self.evidence_dim):
+                raise ValueError(f"carry[2] must be the evidence of shape ({obs.shape[0] - 1}, "
+                                 f"{self.evidence_dim}), got {list(np.shape(carry[2]))}")
         want = self.n_layers if self.memory else 0
-        if not isinstance(carry, tuple) or len(carry) != want:
-            raise ValueError(f"carry must be a tuple of {want} states (from reset() or step())")
-        for i, x in enumerate(carry):
+        where = "carry[0]" if self.pooling == "relational" else "carry"
+        if not isinstance(states, tuple) or len(states) != want:
+            raise ValueError(f"{where} must be a tuple of {want} states (from reset() or step())")
+        for i, x in enumerate(states):
             if not isinstance(x, np.ndarray) or x.shape != (self.half,) or x.dtype != np.complex64:
-                raise ValueError(f"carry[{i}] must be a complex64 array of shape ({self.half},), got "
+                raise ValueError(f"{where}[{i}] must be a complex64 array of shape ({self.half},), got "
                                  f"{getattr(x, 'dtype', type(x).__name__)}{list(np.shape(x))}")
 
     def _rows(self, obs: np.ndarray) -> np.ndarray:
         """``ObservationEmbedding.rows`` for one observation: (N + 1, 2) -> (N + 1, F), F = n_e ("grid")
         or 2 n_e ("coordinate")."""
         low, span = self.obs_low, self.obs_span
-        if obs.shape[0] != low.shape[0]:  # an attention-pooled policy at another N: the same row bounds
+        if obs.shape[0] != low.shape[0]:  # a size-independent policy at another N: the same row bounds
             rows = [0] * (obs.shape[0] - 1) + [-1]
             low, span = low[rows], span[rows]
         unit = (obs - low) / span
@@ -402,41 +523,96 @@ class NumpyPolicy:
             idx = np.clip(np.floor(unit * np.float32(self.n_buckets)), 0, self.n_buckets - 1).astype(np.intp)
         return self.table[idx].reshape(obs.shape[0], -1)
 
+    def _pool_tokens(self, h: np.ndarray) -> np.ndarray:
+        """``pooling.pool_tokens`` for one observation: agent tokens (N, D) -> (K D,)."""
+        (w_k, b_k), (w_v, b_v) = self.pool_kv
+        n, q = h.shape[0], self.pool_queries
+        keys = (h @ w_k + b_k).reshape(n, *q.shape[1:])  # (N, n_h, d)
+        values = (h @ w_v + b_v).reshape(n, *q.shape[1:])
+        w = _softmax(np.einsum("khd,nhd->hkn", q, keys) / self.head_scale)  # over the agents
+        pooled = np.einsum("hkn,nhd->khd", w, values)  # (K, n_h, d)
+        kernel, bias = self.pool_out
+        return (pooled.reshape(q.shape[0], -1) @ kernel + bias).reshape(-1)  # (K, D) flattened
+
     def _pool(self, rows: np.ndarray) -> np.ndarray:
         """``AttentionPooling`` for one observation: rows (N + 1, F) -> (K D + F,)."""
         agents, prober = rows[:-1], rows[-1]
         h = np.concatenate([agents, np.broadcast_to(prober, agents.shape)], axis=-1)  # (N, 2 F) tokens
         for kernel, bias in self.pool_mlp:
             h = _gelu(h @ kernel + bias)
-        (w_k, b_k), (w_v, b_v) = self.pool_kv
-        n, q = h.shape[0], self.pool_queries
-        keys = (h @ w_k + b_k).reshape(n, *q.shape[1:])  # (N, n_h, d)
-        values = (h @ w_v + b_v).reshape(n, *q.shape[1:])
-        logits = np.einsum("khd,nhd->hkn", q, keys) / self.head_scale
-        w = np.exp(logits - logits.max(-1, keepdims=True))
-        w = w / w.sum(-1, keepdims=True)  # softmax over the agents
-        pooled = np.einsum("hkn,nhd->khd", w, values)  # (K, n_h, d)
-        kernel, bias = self.pool_out
-        out = pooled.reshape(q.shape[0], -1) @ kernel + bias  # (K, D)
-        return np.concatenate([out.reshape(-1), prober])
+        return np.concatenate([self._pool_tokens(h), prober])
 
     def _features(self, obs: np.ndarray) -> np.ndarray:
-        """The encoder's input: the embedded rows flattened, or pooled by attention."""
+        """The encoder's input of a flattened or attention-pooled policy: the embedded rows flattened, or
+        pooled by attention (a relational one's is ``_relational``'s)."""
         rows = self._rows(obs)
         return self._pool(rows) if self.pooling == "attention" else rows.reshape(-1)
+
+    def _motion(self, obs: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """``pooling.motion_features`` for one observation and the one before: (N, 9)."""
+        rel, prev_rel = obs[:-1], prev[:-1]
+        disp = ((rel + obs[-1:]) - (prev_rel + prev[-1:])) / self.displacement_scale
+        return np.concatenate([rel, np.linalg.norm(rel, axis=-1, keepdims=True), rel - rel.mean(0),
+                               disp, disp - disp.mean(0)], axis=-1)
+
+    def _relation_block(self, h: np.ndarray, block: tuple) -> np.ndarray:
+        """``pooling.RelationBlock``: h + MHA(LN(h)), then h + MLP(LN(h)), (N, D) -> (N, D), with flax's
+        ``MultiHeadDotProductAttention`` (the queries over sqrt(d) before the products)."""
+        norm_attn, qkv, (w_o, b_o), norm_mlp, mlp = block
+        x = _layer_norm(h, *norm_attn)
+        n, split = h.shape[0], (self.heads, h.shape[1] // self.heads)
+        q, k, v = ((x @ w + b).reshape(n, *split) for w, b in qkv)
+        q = q / np.sqrt(np.float32(split[1]))
+        w = _softmax(np.einsum("qhd,khd->hqk", q, k))
+        h = h + np.einsum("hqk,khd->qhd", w, v).reshape(n, -1) @ w_o + b_o
+        x = _layer_norm(h, *norm_mlp)
+        (w_in, b_in), (w_out, b_out) = mlp
+        return h + _gelu(x @ w_in + b_in) @ w_out + b_out
+
+    def _relational(self, obs: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``RelationalPooling`` for one observation and the one before: (the encoder's input (K D + F
+        + 2,), the agent tokens (N, D))."""
+        rows = self._rows(obs)
+        agents, prober = rows[:-1], rows[-1]
+        h = np.concatenate([agents, np.broadcast_to(prober, agents.shape), self._motion(obs, prev)], -1)
+        (w_in, b_in), (w_hid, b_hid) = self.pool_mlp
+        h = _gelu(h @ w_in + b_in) @ w_hid + b_hid
+        for block in self.relation:
+            h = self._relation_block(h, block)
+        h = _layer_norm(h, *self.norm_out)
+        own = (obs[-1] - prev[-1]) / self.displacement_scale
+        return np.concatenate([self._pool_tokens(h), prober, own]), h
+
+    def _leader(self, evidence: np.ndarray | None, tokens: np.ndarray,
+                first: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``LeaderHead`` for one step: (the evidence (N, C), the leader logits (N,))."""
+        kernel, bias = self.evidence_in
+        u = tokens @ kernel + bias
+        evidence = (np.float32(1.0) - self.decay) * u if first else self.decay * evidence + (
+            np.float32(1.0) - self.decay) * u
+        (w_h, b_h), (w_o, b_o) = self.logit_mlp
+        hidden = _gelu(np.concatenate([tokens, evidence], axis=-1) @ w_h + b_h)
+        return evidence, (hidden @ w_o + b_o)[:, 0]
 
     def step(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
              temperature: float = 1.0) -> tuple[tuple, np.ndarray]:
         """One step: obs (N + 1, 2), or the env's flat (2 (N + 1),) (``state.obs``), cast to float32;
-        N = ``n_agents`` for a flattened policy, any N >= 1 for an attention-pooled one; ``first`` true
-        on an episode's first observation (the carry is zeroed before the step) -> (carry, action): (2,)
-        int32 bin indices in discrete mode, (2,) float32 in [-1, 1] in continuous mode, what ``env.step``
-        takes.
+        N = ``n_agents`` for a flattened policy, any N >= 1 for an attention-pooled or relational one;
+        ``first`` true on an episode's first observation (the carry is zeroed before the step) -> (carry,
+        action): (2,) int32 bin indices in discrete mode, (2,) float32 in [-1, 1] in continuous mode,
+        what ``env.step`` takes.
 
         Greedy (the argmax of each head) unless ``rng`` is given: then each head of a discrete export is
         sampled from softmax(logits / ``temperature``) (Gumbel-max), as ``isli eval --temperature`` does
         (``--sample`` at 1, the policy as PPO trained it); a continuous export holds no standard
         deviation to sample with, so it refuses an ``rng``."""
+        carry, action, _ = self.step_with_estimate(carry, obs, first, rng, temperature)
+        return carry, action
+
+    def step_with_estimate(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
+                           temperature: float = 1.0) -> tuple[tuple, np.ndarray, np.ndarray | None]:
+        """``step`` and the leader head's posterior P(leader = i | observations so far), (N,) float32
+        (``NetworkProber.act_with_estimate``'s), or None for a policy without the head."""
         obs = np.asarray(obs, np.float32)
         if obs.ndim == 1 and obs.size % 2 == 0:  # the env's flat layout: its rows
             obs = obs.reshape(-1, 2)
@@ -448,7 +624,7 @@ class NumpyPolicy:
             if not isinstance(rng, np.random.Generator):
                 raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
             check_temperature(temperature)
-        carry, a = self._actor_output(carry, obs, first)
+        carry, a, posterior = self._actor_output(carry, obs, first)
         if self.action_mode == "discrete":
             logits = a.reshape(2, -1)
             if rng is not None:  # Gumbel-max: argmax(logits / T + G), G ~ Gumbel(0, 1), one per bin
@@ -456,30 +632,49 @@ class NumpyPolicy:
             action = np.argmax(logits, axis=-1).astype(np.int32)
         else:
             action = np.clip(np.tanh(a), np.float32(-1.0), np.float32(1.0))
-        return carry, action
+        return carry, action, posterior
 
-    def _actor_output(self, carry: tuple, obs: np.ndarray, first: bool) -> tuple[tuple, np.ndarray]:
-        """The forward pass of one checked step: (carry, the actor's last layer, (2 K,) logits of the two
-        heads in discrete mode or (2,) pre-tanh means in continuous mode)."""
+    def _encode(self, states: tuple, u: np.ndarray, first: bool) -> tuple[tuple, np.ndarray]:
+        """The projection and the encoder blocks for one step: (their states, the output (H,))."""
         kernel, bias = self.proj
-        u = self._features(obs) @ kernel + bias
+        u = u @ kernel + bias
         out = []
         for i, ((scale, shift), core, (w_gate, b_gate)) in enumerate(self.layers):
             z = _layer_norm(u, scale, shift)
             if self.memory:
                 lam_bar, b_bar, c, d = core
                 drive = (z @ b_bar).view(np.complex64)  # B_bar z
-                x = drive if first else carry[i] * lam_bar + drive
+                x = drive if first else states[i] * lam_bar + drive
                 out.append(x)
                 y = x.view(np.float32) @ c + d * z  # 2 Re(C_tilde x) + D z
             else:
                 y = z @ core[0] + core[1]
             y = _gelu(y)
             u = u + y * _sigmoid(y @ w_gate + b_gate)
+        return tuple(out), u
+
+    def _actor_output(self, carry: tuple, obs: np.ndarray,
+                      first: bool) -> tuple[tuple, np.ndarray, np.ndarray | None]:
+        """The forward pass of one checked step: (carry, the actor's last layer, (2 K,) logits of the two
+        heads in discrete mode or (2,) pre-tanh means in continuous mode, the leader posterior or None)."""
+        posterior = None
+        if self.pooling != "relational":
+            carry, u = self._encode(carry, self._features(obs), first)
+        else:
+            prev = obs if first else carry[1]  # no motion yet on an episode's first step, as in JAX
+            features, tokens = self._relational(obs, prev)
+            states, u = self._encode(carry[0], features, first)
+            if self.leader_head:
+                evidence, logits = self._leader(carry[2], tokens, first)
+                posterior = _softmax(logits)
+                u = np.concatenate([u, posterior @ obs[:-1], posterior.max(keepdims=True)])  # summary
+                carry = (states, obs, evidence)
+            else:
+                carry = (states, obs)
         for kernel, bias in self.actor[:-1]:
             u = np.tanh(u @ kernel + bias)
         kernel, bias = self.actor[-1]
-        return tuple(out), u @ kernel + bias
+        return carry, u @ kernel + bias, posterior
 
     def accel(self, action: np.ndarray) -> np.ndarray:
         """Env action (2,) -> the prober's world-frame acceleration (2,) float32, m/s^2, as

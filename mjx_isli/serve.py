@@ -16,6 +16,8 @@ NumPy only (it runs on the robot): the policy is an export's ``deploy.NumpyPolic
                 turning; the yaw from the pose's quaternion)
     reachable   scaled into the TurboPi's diamond (mecanum.reachable) and given as the SDK's duties
     belief      interaction counts within R of the prober (prober.interactions), Q = softmax(counts)
+    estimate    an export with a leader head (network.leader_head): its P(leader = i | poses so far),
+                the posterior that ``isli eval --commit`` and ``isli calibrate`` read
 
 Bad input never raises inside the loop: a pose that is non-finite, has no valid quaternion, names an
 unknown robot or is older than the one held (out of order) is dropped, a PoseArray of the wrong length is
@@ -72,6 +74,8 @@ class Tick:
     stamp: float  # s, the newest pose stamp the command was computed from (-1 when none)
     status: str  # "ok", or why the command is zero (the line logged when it changed)
     stepped: bool  # whether the policy ran this tick
+    estimate: np.ndarray | None = None  # (N,) float32, the leader head's posterior after the policy's last
+    # step (held while the command is zero); None for an export without the head, or before its first step
 
 
 def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float:
@@ -106,7 +110,8 @@ def check_swarm(policy: NumpyPolicy, n_agents: int) -> None:
         raise ValueError(f"--n={n_agents} is invalid: the swarm needs at least one robot")
     if not policy.any_n and n_agents != policy.n_agents:
         raise ValueError(f"--n={n_agents}: the export {policy.name} takes a swarm of N={policy.n_agents} "
-                         "only (its network flattens the rows; an attention-pooled export takes any N)")
+                         "only (its network flattens the rows; an attention-pooled or relational export "
+                         "takes any N)")
 
 
 def step_times(policy: NumpyPolicy, n_agents: int, steps: int = RATE_PROBE_STEPS) -> np.ndarray:
@@ -156,6 +161,7 @@ class ProberNode:
         self.started = False  # whether the policy has stepped (its first step is an episode's first)
         self.velocity = np.zeros(2, np.float32)  # m/s, the integral of the held accelerations
         self.counts = np.zeros(n_agents, np.int64)
+        self.estimate: np.ndarray | None = None  # the leader head's posterior after the last step
         self.half = np.asarray(policy.meta["obs_high"], np.float32)[-1]  # m, the arena's half extents
         self.rejected: Counter[str] = Counter()
         self.status = "waiting"  # "ok", or why the command is zero: "waiting [robots]", "stale [robots]"
@@ -203,7 +209,11 @@ class ProberNode:
         newest = float(self.stamp.max())
         return Tick(twist=(0.0, 0.0, 0.0), duties=np.zeros(4), velocity=self.velocity.copy(),
                     belief=_belief(self.counts), counts=self.counts.copy(),
-                    stamp=newest if math.isfinite(newest) else -1.0, status=status, stepped=False)
+                    stamp=newest if math.isfinite(newest) else -1.0, status=status, stepped=False,
+                    estimate=self._estimate())
+
+    def _estimate(self) -> np.ndarray | None:
+        return None if self.estimate is None else self.estimate.copy()
 
     def tick(self, now: float) -> Tick:
         """One control period at time ``now`` (s, the clock of ``received``)."""
@@ -221,7 +231,7 @@ class ProberNode:
         self.status = "ok"
         pos = self.pose[:, :2].astype(np.float32)
         obs = np.concatenate([pos[:-1] - pos[-1], pos[-1:]], axis=0)
-        self.carry, action = self.policy.step(self.carry, obs, not self.started)
+        self.carry, action, self.estimate = self.policy.step_with_estimate(self.carry, obs, not self.started)
         self.started = True
         period = self.cfg.period
         v = self.policy.velocity_command(self.velocity, action, period)
@@ -237,4 +247,4 @@ class ProberNode:
         self.counts += dist <= self.cfg.interaction_radius
         return Tick(twist=(u, w, omega), duties=np.asarray(duty, np.float64), velocity=self.velocity.copy(),
                     belief=_belief(self.counts), counts=self.counts.copy(), stamp=float(self.stamp.max()),
-                    status="ok", stepped=True)
+                    status="ok", stepped=True, estimate=self._estimate())

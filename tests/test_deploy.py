@@ -27,6 +27,7 @@ RESET_AT = 30  # the env is reset here (first=True mid-rollout), so both policie
 TINY = {"n_buckets": 64, "embed_dim": 4, "d_model": 16, "ssm_size": 16, "ssm_blocks": 2, "n_layers": 2,
         "actor_hidden": (16,), "critic_hidden": (16,)}
 POOLED = {**TINY, "n_buckets": 16, "pooling": "attention", "token_dim": 8, "n_queries": 2, "n_heads": 2}
+RELATIONAL = {**POOLED, "pooling": "relational", "relation_blocks": 2, "leader_head": True, "evidence_dim": 4}
 
 
 @pytest.fixture(scope="module")
@@ -432,6 +433,184 @@ def test_cli_export_names_an_attention_pooled_policy(tmp_path, capsys):
     policy = NumpyPolicy.load(str(out))
     carry, action = policy.step(policy.reset(), np.zeros((3, 2)), True)  # N = 2
     assert action.shape == (2,) and len(carry) == 5
+
+
+def _relational(env, leader_head: bool = True, embedding: str = "grid", mode: str = "discrete",
+                seed: int = 5):
+    """A fresh relational small network (with the leader head unless told) for ``env``'s N, its params
+    and its export."""
+    cfg = NetworkConfig(**{**RELATIONAL, "leader_head": leader_head, "embedding": embedding})
+    network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
+    params = init_params(network, jax.random.PRNGKey(seed), env.n_agents + 1)
+    return network, params, export_arrays(network, params, env.cfg, {"checkpoint": None})
+
+
+@pytest.fixture(scope="module")
+def relational(env):
+    return _relational(env)
+
+
+def _walk(high: np.ndarray, steps: int, seed: int) -> np.ndarray:
+    """Observations of a swarm that moves a little each step (the relational network reads the motion):
+    (steps, N + 1, 2), from a uniform start within the bounds, some rows beyond them."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1.05, 1.05, high.shape) * high
+    return (start + np.cumsum(rng.normal(0.0, 0.03, (steps, *high.shape)), axis=0)).astype(np.float32)
+
+
+def _relational_matches_jax(network, params, policy: NumpyPolicy, steps: int = 16, resets=(0, 9),
+                            seed: int = 0) -> None:
+    """A random walk through the JAX prober's step and the numpy policy, ``first`` at ``resets``: equal
+    discrete actions (continuous ones to float32 rounding), and the S5 states, the previous observation,
+    the evidence and the leader posterior to float32 rounding."""
+    prober = NetworkProber(network, params, greedy=True, name="tiny")
+    head = network.cfg.leader_head
+    key = jax.random.PRNGKey(0)
+    fn = jax.jit(lambda c, o, f: prober.act_with_estimate(c, o, f, None, key) if head
+                 else (*prober.act(c, o, f, None, key), None))
+    carry_j, carry_n = prober.init_carry(1), policy.reset()
+    for t, obs in enumerate(_walk(np.asarray(network.obs_high, np.float32), steps, seed)):
+        first = t in resets
+        carry_j, a_j, post_j = fn(carry_j, jnp.asarray(obs.reshape(1, -1)), jnp.array([first]))
+        carry_n, a_n, post_n = policy.step_with_estimate(carry_n, obs, first)
+        a_j = np.asarray(a_j)[0]
+        assert a_n.dtype == a_j.dtype and a_n.shape == (2,)
+        if network.action_mode == "discrete":
+            assert np.array_equal(a_n, a_j), t
+        else:
+            np.testing.assert_allclose(a_n, a_j, atol=1e-5)
+        for cj, cn in zip(carry_j[0], carry_n[0], strict=True):
+            np.testing.assert_allclose(cn, np.asarray(cj)[0], atol=1e-4)
+        np.testing.assert_array_equal(carry_n[1], np.asarray(carry_j[1])[0].reshape(-1, 2))
+        if head:
+            np.testing.assert_allclose(carry_n[2], np.asarray(carry_j[2])[0], atol=1e-5)
+            np.testing.assert_allclose(post_n, np.asarray(post_j)[0], atol=1e-5)
+            assert post_n.shape == (obs.shape[0] - 1,) and abs(post_n.sum() - 1) < 1e-5
+        else:
+            assert post_n is None and len(carry_n) == 2
+
+
+def test_relational_policy_with_a_leader_head_matches_at_the_exported_and_another_swarm_size(env, relational):
+    """The relational export (its motion features, self-attention blocks and the leader head's evidence
+    and posterior) acts as the JAX policy at its own N and, with the same parameters, at another N."""
+    network, params, arrays = relational
+    policy = NumpyPolicy(arrays)
+    assert policy.pooling == "relational" and policy.any_n and policy.leader_head
+    _relational_matches_jax(network, params, policy)
+    other = make_network(network.cfg, *_bounds(env, 11), network.action_mode, network.action_bins)
+    _relational_matches_jax(other, params, policy, steps=10, resets=(0, 6), seed=11)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("embedding, mode", [("grid", "discrete"), ("coordinate", "continuous")])
+def test_relational_policy_without_a_leader_head_matches(env, embedding, mode):
+    network, params, arrays = _relational(env, leader_head=False, embedding=embedding, mode=mode)
+    policy = NumpyPolicy(arrays)
+    assert not policy.leader_head
+    _relational_matches_jax(network, params, policy)
+    other = make_network(network.cfg, *_bounds(env, 2), mode, env.action_bins)
+    _relational_matches_jax(other, params, policy, steps=8, resets=(0, 5), seed=2)
+
+
+def test_relational_export_layout(relational):
+    network, params, arrays = relational
+    meta = json.loads(str(arrays["meta"]))
+    shapes = {k: v.shape for k, v in arrays.items() if k != "meta"}
+    assert shapes == deploy.array_shapes(meta)
+    assert shapes["pool.token_in.kernel"] == (2 * 4 + 9, 8)  # [its row, the prober's, the motion features]
+    assert shapes["pool.relation_1.attn.query.kernel"] == (8, 2, 4)
+    assert shapes["encoder.proj.kernel"] == (2 * 8 + 4 + 2, 16)  # K D + F + the prober's displacement
+    assert shapes["actor.dense_0.kernel"] == (16 + 3, 16)  # the encoder's output and the head's summary
+    p = params["params"]
+    np.testing.assert_array_equal(arrays["pool.relation_0.mlp_in.kernel"],
+                                  p["pool"]["relation_0"]["mlp_in"]["kernel"])
+    np.testing.assert_allclose(arrays["leader.decay"], jax.nn.sigmoid(p["leader"]["decay_logit"]),
+                               rtol=1e-6)
+    assert "leader.decay_logit" not in arrays and not any("critic" in k for k in arrays)
+
+
+def test_relational_policy_refuses_a_carry_without_the_previous_observation(relational):
+    """The previous observation and the evidence come from a first step, and hold one swarm size."""
+    policy = NumpyPolicy(relational[2])
+    obs = np.zeros((7, 2), np.float32)
+    with pytest.raises(ValueError, match=r"first=False, but the carry holds no previous observation"):
+        policy.step(policy.reset(), obs, False)
+    carry, _ = policy.step(policy.reset(), obs, True)
+    policy.step(carry, obs, False)
+    with pytest.raises(ValueError, match=r"start with first=True"):
+        policy.step(carry, np.zeros((5, 2), np.float32), False)  # another N mid-episode
+    policy.step(carry, np.zeros((5, 2), np.float32), True)  # a new episode may have another N
+    with pytest.raises(ValueError, match=r"carry\[2\] must be the evidence of shape \(6, 4\)"):
+        policy.step((*carry[:2], np.zeros((6, 3), np.float32)), obs, False)
+    with pytest.raises(ValueError, match="carry must be a tuple of 3 entries"):
+        policy.step(carry[:2], obs, True)
+    with pytest.raises(ValueError, match=r"carry\[0\] must be a tuple of 2 states"):
+        policy.step((carry[0][:1], *carry[1:]), obs, True)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"relation_blocks": None}, "meta field 'network.relation_blocks' is missing"),
+    ({"relation_blocks": 0}, r"network.relation_blocks=0 is invalid"),
+    ({"displacement_scale": 0}, r"network.displacement_scale=0 is invalid: must be a number > 0"),
+    ({"leader_head": "yes"}, r"network.leader_head='yes' is invalid: must be true or false"),
+    ({"evidence_dim": None}, "meta field 'network.evidence_dim' is missing"),
+    ({"leader_head": False},
+     r"array 'actor.dense_0.kernel' is float32\[19, 16\], expected float32\[16, 16\]")])
+def test_malformed_relational_exports_are_rejected_by_name(relational, change, message):
+    arrays = relational[2]
+    meta = json.loads(str(arrays["meta"]))
+    net = {k: v for k, v in {**meta["network"], **change}.items() if v is not None}
+    with pytest.raises(ValueError, match=message):
+        NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": net}))})
+    with pytest.raises(ValueError, match="array 'leader.decay' is missing"):
+        NumpyPolicy({k: v for k, v in arrays.items() if k != "leader.decay"})
+
+
+def test_relational_policy_runs_without_jax_at_another_swarm_size(relational, tmp_path):
+    path = str(tmp_path / "relational.npz")
+    np.savez(path, **relational[2])
+    _runs_without_jax(path, np.linspace(-1.5, 1.5, 18).reshape(9, 2), (True, False))  # N = 8
+
+
+def test_cli_export_of_the_shipped_leader_head_prober(tmp_path, capsys):
+    """``isli export`` of the N = 30 relational prober with its leader head: it acts at another N too and
+    gives its posterior."""
+    out = tmp_path / "policy.npz"
+    model = os.path.join(ROOT, "models", "pointmass-n30-leader")
+    assert main(["export", "--checkpoint", model, "--out", str(out)]) == 0
+    assert "S5, relational (any N), with a leader head policy, N=30" in capsys.readouterr().out
+    policy = NumpyPolicy.load(str(out))
+    rows = [0] * 5 + [-1]  # N = 5
+    obs = _walk(policy.obs_low[rows] + policy.obs_span[rows], 2, 0)
+    carry, action, posterior = policy.step_with_estimate(policy.reset(), obs[0], True)
+    carry, action, posterior = policy.step_with_estimate(carry, obs[1], False)
+    assert action.shape == (2,) and posterior.shape == (5,) and abs(posterior.sum() - 1) < 1e-5
+    assert len(carry) == 3 and len(carry[0]) == 5 and carry[2].shape == (5, 32)
+
+
+@pytest.mark.slow
+def test_shipped_leader_head_prober_acts_as_the_jax_policy_on_a_real_rollout(tmp_path):
+    """models/pointmass-n30-leader, exported, on an N = 30 point-mass rollout driven by the JAX prober:
+    the same greedy actions (float32 rounding may flip a near tie) and the same posterior."""
+    env = make_env(default_config(30))
+    path = str(tmp_path / "leader.npz")
+    export_policy(os.path.join(ROOT, "models", "pointmass-n30-leader"), path)
+    policy, prober = NumpyPolicy.load(path), load_prober(os.path.join(ROOT, "models", "pointmass-n30-leader"),
+                                                         env)
+    key = jax.random.PRNGKey(0)
+    fn, step = jax.jit(lambda c, o, f: prober.act_with_estimate(c, o, f, None, key)), jax.jit(env.step)
+    state, carry_j, carry_n = env.reset(jax.random.PRNGKey(0)), prober.init_carry(1), policy.reset()
+    same, post_err = [], []
+    for t in range(40):
+        if t == 25:
+            state = env.reset(jax.random.PRNGKey(1))
+        obs, first = np.asarray(state.obs), t in (0, 25)
+        carry_j, a_j, post_j = fn(carry_j, jnp.asarray(obs[None]), jnp.array([first]))
+        carry_n, a_n, post_n = policy.step_with_estimate(carry_n, obs, first)
+        same.append(np.array_equal(np.asarray(a_j)[0], a_n))
+        post_err.append(float(np.abs(np.asarray(post_j)[0] - post_n).max()))
+        state = step(state, np.asarray(a_j)[0])
+    assert np.mean(same) >= 0.95 and max(post_err) < 1e-4, (np.flatnonzero(~np.asarray(same)), max(post_err))
 
 
 @pytest.mark.slow

@@ -25,6 +25,8 @@ QUARTER_TURN = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))  # yaw +
 class FakePolicy:
     """NumpyPolicy's interface with a fixed action: accelerate along world x at A m/s^2; records its calls."""
 
+    leader_head = False
+
     def __init__(self, n_agents: int = 2, any_n: bool = False):
         low, high = observation_bounds(default_config(n_agents))
         self.meta = {"ctrl_dt": 0.05, "prober_max_speed": 0.3, "obs_high": high.tolist()}
@@ -37,6 +39,9 @@ class FakePolicy:
     def step(self, carry, obs, first):
         self.calls.append((np.array(obs), first))
         return carry, np.zeros(2, np.int32)
+
+    def step_with_estimate(self, carry, obs, first):
+        return (*self.step(carry, obs, first), None)
 
     def accel(self, action):
         return np.array([A, 0.0], np.float32)
@@ -180,8 +185,13 @@ def test_swarm_size_and_rate_checks():
         serve.check_rate(np.full(20, 1e-3), 0.0)
 
 
-@pytest.fixture(scope="module")
-def tiny_export(tmp_path_factory):
+TINY_NETWORK = {"memory": True, "embedding": "grid", "n_buckets": 64, "embed_dim": 4, "d_model": 16,
+                "ssm_size": 16, "n_layers": 2, "actor_hidden": [16], "pooling": "flatten"}
+LEADER_NETWORK = {**TINY_NETWORK, "pooling": "relational", "token_dim": 8, "n_queries": 2, "n_heads": 2,
+                  "relation_blocks": 1, "displacement_scale": 0.02, "leader_head": True, "evidence_dim": 4}
+
+
+def _tiny_export(folder, network: dict) -> str:
     """A small random S5 export for N = 2, built in NumPy from the file layout (deploy.array_shapes): its
     actions are arbitrary, the node and its transport are what is tested."""
     cfg = default_config(2)
@@ -189,17 +199,45 @@ def tiny_export(tmp_path_factory):
     meta = {"kind": EXPORT_KIND, "format": EXPORT_FORMAT, "n_agents": 2, "obs_low": low.tolist(),
             "obs_high": high.tolist(), "action_mode": "discrete", "action_bins": cfg.prober.action_bins,
             "accel_bins": np.linspace(-0.3, 0.3, cfg.prober.action_bins).tolist(), "max_accel": 0.3,
-            "prober_max_speed": 0.3, "ctrl_dt": 0.05, "source": {"checkpoint": None},
-            "network": {"memory": True, "embedding": "grid", "n_buckets": 64, "embed_dim": 4, "d_model": 16,
-                        "ssm_size": 16, "n_layers": 2, "actor_hidden": [16], "pooling": "flatten"}}
+            "prober_max_speed": 0.3, "ctrl_dt": 0.05, "source": {"checkpoint": None}, "network": network}
     rng = np.random.default_rng(0)
     arrays = {k: rng.uniform(-0.3, 0.3, shape).astype(np.float32) for k, shape in array_shapes(meta).items()}
     for layer in range(2):  # |lambda_bar| < 1: a stable recurrence
         arrays[f"encoder.layers_{layer}.lambda_bar"] = np.full((8, 2), 0.5, np.float32)
-    path = str(tmp_path_factory.mktemp("export") / "tiny.npz")
+    if network.get("leader_head"):
+        arrays["leader.decay"] = np.full(4, 0.5, np.float32)  # a decay in (0, 1), as sigmoid gives
+    path = str(folder / f"{network['pooling']}.npz")
     np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
     NumpyPolicy.load(path)
     return path
+
+
+@pytest.fixture(scope="module")
+def tiny_export(tmp_path_factory):
+    return _tiny_export(tmp_path_factory.mktemp("export"), TINY_NETWORK)
+
+
+@pytest.fixture(scope="module")
+def leader_export(tmp_path_factory):
+    """The same with a relational network and a leader head (any N)."""
+    return _tiny_export(tmp_path_factory.mktemp("export"), LEADER_NETWORK)
+
+
+def test_the_node_gives_the_leader_heads_posterior_and_holds_it_while_stopped(tiny_export, leader_export):
+    policy = NumpyPolicy.load(leader_export)
+    node = serve.ProberNode(policy, 3, log=lambda line: None)  # another N than the export's
+    assert node.tick(0.0).estimate is None  # waiting for poses: the policy has not stepped
+    feed(node, 0.0, [(1.0, 1.0), (-1.0, 0.5), (0.5, -0.5), (0.0, 0.0)])
+    tick = node.tick(0.0)
+    _, _, want = policy.step_with_estimate(policy.reset(), np.array([[1.0, 1.0], [-1.0, 0.5], [0.5, -0.5],
+                                                                     [0.0, 0.0]], np.float32), True)
+    assert tick.stepped and tick.estimate.shape == (3,) and abs(float(tick.estimate.sum()) - 1) < 1e-5
+    np.testing.assert_array_equal(tick.estimate, want)
+    stopped = node.tick(10.0)  # stale poses: the command is zero, the estimate held
+    assert not stopped.stepped and np.array_equal(stopped.estimate, tick.estimate)
+    plain = serve.ProberNode(NumpyPolicy.load(tiny_export), 2, log=lambda line: None)
+    feed(plain, 0.0, SWARM)
+    assert plain.tick(0.0).estimate is None
 
 
 def test_the_serve_path_imports_no_jax(tiny_export):
@@ -261,3 +299,34 @@ def test_the_node_serves_over_loopback_dds(tiny_export):
     assert last is not None and last.layout.dim[0].label == "robot" and len(last.data) == 2
     assert last.data[0] > last.data[1]  # only robot 0 was ever within R
     assert json.dumps(stats.summary(node))  # the measurements serialise
+    assert stats.summary(node)["estimate"] is None  # this export has no leader head
+
+
+def test_the_node_publishes_the_leader_heads_posterior_over_loopback_dds(leader_export):
+    """An export with a leader head adds its posterior on ESTIMATE_TOPIC (domain 92): 10 policy steps at
+    20 Hz with the clock 4 times faster, bounded by a 60 s join."""
+    from mjx_isli import ros_msgs as m
+
+    node = serve.ProberNode(NumpyPolicy.load(leader_export), 2, serve.ServeConfig(rate_hz=20.0),
+                            log=lambda line: None)
+    dp = dds.participant(92, loopback=True)
+    writer = dds.writer(dp, "/swarm", m.PoseArray)
+    estimates = dds.reader(dp, dds.ESTIMATE_TOPIC, m.Float32MultiArray)
+    stats = dds.ServeStats()
+    topics = dds.Topics(pose_array="/swarm")
+    worker = threading.Thread(target=dds.serve, args=(node, dp, topics, stats, 4.0, 10), daemon=True)
+    worker.start()
+    got, k = [], 0
+    give_up = time.monotonic() + 60.0
+    while worker.is_alive() and time.monotonic() < give_up:
+        poses = [m.Pose(position=m.Point(x=x, y=0.0)) for x in (0.1 + 0.01 * k, 2.0, 0.0)]
+        writer.write(m.PoseArray(header=m.Header(stamp=m.stamp(0.05 * k)), poses=poses))
+        k += 1
+        time.sleep(0.0125)
+        got += dds.take(estimates)
+    worker.join(5.0)
+    got += dds.take(estimates)
+    assert not worker.is_alive() and stats.policy_steps == 10
+    assert got and all(len(e.data) == 2 and abs(sum(e.data) - 1) < 1e-5 for e in got)
+    assert got[-1].layout.dim[0].label == "robot"
+    np.testing.assert_allclose(got[-1].data, stats.last.estimate, rtol=1e-6)

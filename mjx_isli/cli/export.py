@@ -26,8 +26,11 @@ def run(args: argparse.Namespace) -> int:
     meta = deploy.export_policy(args.checkpoint, args.out)
     net = meta["network"]
     kind = "S5" if net["memory"] else "feed-forward"
-    if deploy.pooling_of(meta) == "attention":
+    pooling = deploy.pooling_of(meta)
+    if pooling == "attention":
         kind += ", attention-pooled (any N)"
+    elif pooling == "relational":
+        kind += ", relational (any N)" + (", with a leader head" if net["leader_head"] else "")
     print(f"wrote {args.out}: {kind} policy, N={meta['n_agents']}, {meta['action_mode']} actions, "
           f"{os.path.getsize(args.out) / 2**20:.1f} MiB, from update {meta['source']['update']} "
           f"({meta['source']['env_steps']} env steps, {meta['source']['backend']})")

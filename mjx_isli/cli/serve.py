@@ -39,6 +39,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="TwistStamped twin of the command (default: %(default)s)")
     p.add_argument("--belief-topic", default=dds.BELIEF_TOPIC,
                    help="Float32MultiArray belief output (default: %(default)s)")
+    p.add_argument("--estimate-topic", default=dds.ESTIMATE_TOPIC,
+                   help="Float32MultiArray output of an export's leader-head posterior, where it has one "
+                        "(default: %(default)s)")
     p.add_argument("--steps", type=int, default=None, help="stop after this many policy steps (default: run)")
     p.add_argument("--time-scale", type=float, default=1.0,
                    help="run the clock this many times faster than real time (isli hil; default 1)")
@@ -64,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     node = serve.ProberNode(policy, n, cfg)
     serve.check_rate(serve.step_times(policy, n), args.rate, args.time_scale)
     topics = dds.Topics(pose_array=args.pose_array, pose=args.pose_topic, cmd=args.cmd_topic,
-                        cmd_stamped=args.cmd_stamped_topic, belief=args.belief_topic)
+                        cmd_stamped=args.cmd_stamped_topic, belief=args.belief_topic,
+                        estimate=args.estimate_topic)
     dp = dds.participant(args.domain, args.loopback)
     print(f"serving {args.export} (N={n}) at {args.rate} Hz on domain {args.domain}"
           f"{' (loopback)' if args.loopback else ''}: poses from "
