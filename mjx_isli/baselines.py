@@ -10,7 +10,7 @@
 - ``observer``: knows the swarm's control law (not the leader) and shadows the most likely leader of
   the model-based observer (observer.py): what the positions say to a prober that knows the model.
 
-Every prober steers with the same tracking law (``track``): a PD law on a target point, its output
+Every prober steers with the same tracking law (``tracking.track``): a PD law on a target point, its output
 rounded to the env's action grid. Velocities are estimated from successive observations (finite
 differences), since the observation holds positions only.
 """
@@ -23,15 +23,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjx_isli import actions, observer
+from mjx_isli import actions, observer, tracking
 from mjx_isli.config import ScenarioConfig
 from mjx_isli.observations import world_positions
 from mjx_isli.types import select
-
-TRACK_KP = 2.0  # 1/s^2, proportional gain of the tracking law; chosen here (critically damped with KD)
-TRACK_KD = 2.8  # 1/s, derivative gain on the velocity error; chosen here (2 sqrt(KP))
-SHADOW_OFFSET = 0.12  # m, the shadow point sits this far out from the target, away from the swarm's
-# centroid, so that the prober touches the target and not its neighbours; chosen here (< R = 0.25 m)
 
 
 @struct.dataclass
@@ -45,17 +40,9 @@ class TrackerCarry:
     t: jax.Array  # (B,) int32 probe-in-turn: visits completed
 
 
-def track(p: jax.Array, v: jax.Array, target: jax.Array, v_target: jax.Array) -> jax.Array:
-    """PD tracking acceleration, (..., 2) each -> (..., 2) m/s^2."""
-    return TRACK_KP * (target - p) + TRACK_KD * (v_target - v)
-
-
 def shadow_point(world: jax.Array, idx: jax.Array) -> jax.Array:
-    """Point near agent ``idx`` on the side away from the swarm's centroid. world (N + 1, 2) -> (2,)."""
-    swarm = world[:-1]
-    p = swarm[idx]
-    out = p - jnp.mean(swarm, axis=0)
-    return p + SHADOW_OFFSET * out / jnp.maximum(jnp.linalg.norm(out), 1e-6)
+    """``tracking.shadow_point`` in JAX: world (N + 1, 2) -> (2,)."""
+    return tracking.shadow_point(world, idx, jnp)
 
 
 def shadow_accel(world: jax.Array, vel: jax.Array, idx: jax.Array) -> jax.Array:
@@ -63,7 +50,7 @@ def shadow_accel(world: jax.Array, vel: jax.Array, idx: jax.Array) -> jax.Array:
     m and m/s, idx (B,) int -> (B, 2) m/s^2."""
     target = jax.vmap(shadow_point)(world, idx)
     v_t = jnp.take_along_axis(vel, idx[:, None, None], axis=1)[:, 0]
-    return track(world[:, -1], vel[:, -1], target, v_t)
+    return tracking.track(world[:, -1], vel[:, -1], target, v_t)
 
 
 class _Base:

@@ -7,6 +7,7 @@ nothing else but the package's standard-library-only atomic.py and config.py) ru
 
     isli export --checkpoint models/pointmass-n6 --out policy.npz     # where JAX is installed
     policy = NumpyPolicy.load("policy.npz")                         # on the robot
+    policy = CommitPolicy(NumpyPolicy.load("policy.npz"), 0.8)      # or: a leader head's commit rule
     carry = policy.reset()
     carry, action = policy.step(carry, obs, first=True)   # obs (N + 1, 2), or the env's flat state.obs
     carry, action = policy.step(carry, obs, False, rng=np.random.default_rng(0))  # sampled, as trained
@@ -35,7 +36,8 @@ A relational policy's carry is (the S5 states, the previous observation (N + 1, 
 with the leader head, its evidence (N, C) float32 or None as a third entry: ``reset`` leaves the last two
 None, so an episode's first step must say ``first=True``, and N may change only at such a step.
 ``step_with_estimate`` returns the leader head's posterior P(leader = i | observations so far) (N,)
-beside the action, the estimate that ``isli eval --commit`` acts on.
+beside the action, the estimate that ``isli eval --commit`` acts on; ``CommitPolicy`` is that rule in
+NumPy (``policy_prober.CommitProber``'s), for ``isli serve --commit``.
 
 File format (``EXPORT_FORMAT`` 1): an uncompressed ``np.savez`` archive of float32 arrays and no pickles
 (``np.load(allow_pickle=False)`` reads it), written atomically (``atomic.atomic_write``):
@@ -103,6 +105,7 @@ from typing import Any
 
 import numpy as np
 
+from mjx_isli import tracking
 from mjx_isli.atomic import atomic_write
 from mjx_isli.config import POOLINGS, check_temperature
 
@@ -693,3 +696,68 @@ class NumpyPolicy:
         v = np.asarray(velocity, np.float32) + self.accel(action) * np.float32(step)
         speed = np.linalg.norm(v)
         return v * np.float32(min(1.0, self.meta["prober_max_speed"] / max(float(speed), 1e-12)))
+
+
+class CommitPolicy:
+    """``policy_prober.CommitProber`` in NumPy: an export with a leader head probes with its policy until
+    the head's posterior peak first reaches ``threshold``; from then to the episode's end it shadows the
+    head's most likely leader (re-chosen every step) with the baselines' tracking law
+    (``tracking.track`` on ``tracking.shadow_point``), the action the nearest on the export's grid, as
+    ``actions.from_accel`` rounds it. Velocities are finite differences of successive observations over
+    ``dt`` (s; the export's ``ctrl_dt`` unless given: a node stepping at another rate passes its period),
+    zero on an episode's first step. Its interface is ``NumpyPolicy``'s (``step``,
+    ``step_with_estimate``, ``reset``, ``accel``, ``velocity_command`` and the metadata); the carry is
+    (the policy's carry, the previous world positions (N + 1, 2) or None, whether it has committed)."""
+
+    def __init__(self, policy: NumpyPolicy, threshold: float, dt: float | None = None):
+        if not policy.leader_head:
+            raise ValueError(f"--commit needs an export with a leader head (network.leader_head=true); "
+                             f"{policy.name} has none")
+        if not (isinstance(threshold, int | float) and 0.0 < threshold <= 1.0):
+            raise ValueError(f"--commit={threshold!r} is invalid: a probability in (0, 1]")
+        step = policy.meta["ctrl_dt"] if dt is None else dt
+        if not (math.isfinite(step) and step > 0):
+            raise ValueError(f"dt={dt!r} is invalid: a period in seconds > 0")
+        self.policy, self.threshold, self.dt = policy, float(threshold), np.float32(step)
+        self.meta, self.name = policy.meta, policy.name
+        self.n_agents, self.any_n = policy.n_agents, policy.any_n
+        self.leader_head, self.action_mode = True, policy.action_mode
+        self.max_accel = np.float32(policy.meta["max_accel"])
+        self.action_bins = int(policy.meta["action_bins"])
+
+    def reset(self) -> tuple:
+        return self.policy.reset(), None, False
+
+    def step(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
+             temperature: float = 1.0) -> tuple[tuple, np.ndarray]:
+        carry, action, _ = self.step_with_estimate(carry, obs, first, rng, temperature)
+        return carry, action
+
+    def step_with_estimate(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
+                           temperature: float = 1.0) -> tuple[tuple, np.ndarray, np.ndarray]:
+        """``NumpyPolicy.step_with_estimate``, the action the shadowing one once committed."""
+        if not isinstance(carry, tuple) or len(carry) != 3:
+            raise ValueError("carry must be a tuple of 3 entries (from reset() or step()): the policy's "
+                             "carry, the previous world positions and whether it has committed")
+        inner, prev, committed = carry
+        inner, action, posterior = self.policy.step_with_estimate(inner, obs, first, rng, temperature)
+        rows = np.asarray(obs, np.float32).reshape(-1, 2)  # checked by the policy's step
+        world = np.concatenate([rows[:-1] + rows[-1], rows[-1:]])  # observations.world_positions
+        vel = np.zeros_like(world) if first else (world - prev) / self.dt
+        committed = (bool(committed) and not first) or bool(posterior.max() >= np.float32(self.threshold))
+        if committed:
+            leader = int(np.argmax(posterior))
+            accel = tracking.track(world[-1], vel[-1], tracking.shadow_point(world, leader, np), vel[leader])
+            unit = np.clip(accel / self.max_accel, -1.0, 1.0)
+            if self.action_mode == "discrete":
+                action = np.round((unit + 1.0) * 0.5 * (self.action_bins - 1)).astype(np.int32)
+            else:
+                action = unit.astype(np.float32)
+        return (inner, world, committed), action, posterior
+
+    def accel(self, action: np.ndarray) -> np.ndarray:
+        return self.policy.accel(action)
+
+    def velocity_command(self, velocity: np.ndarray, action: np.ndarray,
+                         dt: float | None = None) -> np.ndarray:
+        return self.policy.velocity_command(velocity, action, dt)

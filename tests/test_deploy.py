@@ -14,7 +14,7 @@ import pytest
 from mjx_isli import actions, deploy
 from mjx_isli.cli import main
 from mjx_isli.config import default_config
-from mjx_isli.deploy import EXPORT_FORMAT, NumpyPolicy, export_arrays, export_policy
+from mjx_isli.deploy import EXPORT_FORMAT, CommitPolicy, NumpyPolicy, export_arrays, export_policy
 from mjx_isli.env import make_env
 from mjx_isli.networks.actor_critic import NetworkConfig, init_params, make_network
 from mjx_isli.ppo.policy_prober import NetworkProber, load_prober
@@ -510,6 +510,54 @@ def test_relational_policy_without_a_leader_head_matches(env, embedding, mode):
     _relational_matches_jax(network, params, policy)
     other = make_network(network.cfg, *_bounds(env, 2), mode, env.action_bins)
     _relational_matches_jax(other, params, policy, steps=8, resets=(0, 5), seed=2)
+
+
+def test_commit_policy_acts_as_the_jax_commit_prober(env, relational):
+    """``CommitPolicy`` (NumPy) against ``policy_prober.CommitProber`` (JAX) on the same export: at a
+    threshold that is reached at once, never, and part-way through an episode, the same actions step by
+    step (the policy's before the commit, the shadowing ones after), and a new episode starts uncommitted."""
+    from mjx_isli.ppo.policy_prober import CommitProber
+
+    network, params, arrays = relational
+    policy = NumpyPolicy(arrays)
+    walk = _walk(np.asarray(network.obs_high, np.float32), 14, 3)  # a walk whose peak rises mid-episode
+    resets = (0, 8)
+    carry, peaks = policy.reset(), []
+    for t, obs in enumerate(walk):
+        carry, _, post = policy.step_with_estimate(carry, obs, t in resets)
+        peaks.append(float(post.max()))
+    mid = (peaks[0] + max(peaks[1:8])) / 2  # crossed within the first episode, not at its first step
+    assert peaks[0] < mid < max(peaks[1:8]) and peaks[8] < mid
+    key = jax.random.PRNGKey(0)
+    for threshold in (1e-3, 1.0, mid):
+        jax_prober = CommitProber(NetworkProber(network, params, greedy=True, name="tiny"), threshold,
+                                  env.cfg)
+        fn = jax.jit(lambda c, o, f, p=jax_prober: p.act_with_estimate(c, o, f, None, key))
+        ours = CommitPolicy(policy, threshold)
+        carry_j, carry_n, committed = jax_prober.init_carry(1), ours.reset(), []
+        for t, obs in enumerate(walk):
+            first = t in resets
+            carry_j, a_j, _ = fn(carry_j, jnp.asarray(obs.reshape(1, -1)), jnp.array([first]))
+            carry_n, a_n, _ = ours.step_with_estimate(carry_n, obs, first)
+            assert np.array_equal(a_n, np.asarray(a_j)[0]) and a_n.dtype == np.int32, (threshold, t)
+            assert carry_n[2] == bool(np.asarray(carry_j[2])[0])
+            committed.append(carry_n[2])
+        assert any(committed) == (threshold < 1.0)
+        if threshold == mid:
+            assert not committed[0] and committed[7] and not committed[8]  # the next episode starts afresh
+
+
+def test_commit_policy_refuses_what_it_cannot_run(exported, relational):
+    with pytest.raises(ValueError, match="--commit needs an export with a leader head"):
+        CommitPolicy(NumpyPolicy.load(exported["s5"][0]), 0.8)
+    policy = NumpyPolicy(relational[2])
+    for bad in (0.0, 1.5, "0.8"):
+        with pytest.raises(ValueError, match=r"--commit=.* is invalid: a probability in \(0, 1\]"):
+            CommitPolicy(policy, bad)
+    with pytest.raises(ValueError, match="dt=0 is invalid"):
+        CommitPolicy(policy, 0.8, dt=0)
+    with pytest.raises(ValueError, match="carry must be a tuple of 3 entries"):
+        CommitPolicy(policy, 0.8).step(policy.reset(), np.zeros((7, 2)), True)
 
 
 def test_relational_export_layout(relational):

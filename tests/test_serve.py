@@ -258,6 +258,45 @@ def test_isli_serve_refuses_bad_flags_in_one_line(tiny_export, capsys, argv, mes
     assert len(err) == 1 and message in err[0], err
 
 
+def test_isli_serve_commit_needs_a_leader_head_and_a_probability(tiny_export, leader_export, capsys):
+    for export, value, message in ((tiny_export, "0.8", "--commit needs an export with a leader head"),
+                                   (leader_export, "1.5", "--commit=1.5 is invalid: a probability in")):
+        assert main(["serve", "--export", export, "--loopback", "--commit", value]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+
+
+def test_a_committing_node_shadows_its_estimate_once_sure(leader_export):
+    """The node runs a ``CommitPolicy`` as it runs an export: before the head is sure, the policy's
+    command; at a threshold reached at once, the tracking law's, with velocities over the node's period."""
+    from mjx_isli.deploy import CommitPolicy
+
+    policy = NumpyPolicy.load(leader_export)
+    positions = [[(1.0, 1.0), (-1.0, 0.5), (0.0, 0.0)], [(1.02, 1.0), (-1.0, 0.52), (0.0, 0.01)]]
+    ticks = {}
+    for name, wrapped in (("policy", policy), ("never", CommitPolicy(policy, 1.0, dt=0.1)),
+                          ("at once", CommitPolicy(policy, 1e-3, dt=0.1))):
+        node = serve.ProberNode(wrapped, 2, log=lambda line: None)
+        ticks[name] = []
+        for k, swarm in enumerate(positions):
+            feed(node, 0.1 * k, swarm)
+            ticks[name].append(node.tick(0.1 * k))
+    assert [t.twist for t in ticks["never"]] == [t.twist for t in ticks["policy"]]
+    assert all(np.array_equal(a.estimate, b.estimate) for a, b in zip(ticks["never"], ticks["policy"],
+                                                                      strict=True))
+    # by hand: the same steps of CommitPolicy, each action held for the node's period from rest
+    ours, velocity = CommitPolicy(policy, 1e-3, dt=0.1), np.zeros(2, np.float32)
+    carry = ours.reset()
+    for k, (swarm, tick) in enumerate(zip(positions, ticks["at once"], strict=True)):
+        prober = swarm[-1]
+        obs = np.array([(x - prober[0], y - prober[1]) for x, y in swarm[:-1]] + [prober], np.float32)
+        carry, action, _ = ours.step_with_estimate(carry, obs, k == 0)
+        velocity = policy.velocity_command(velocity, action, 0.1)
+        assert carry[2] and tick.stepped
+        np.testing.assert_allclose(tick.velocity, velocity, atol=1e-6)  # far from the walls, yaw 0
+    assert not np.allclose(ticks["at once"][-1].velocity, ticks["policy"][-1].velocity)
+
+
 def test_isli_serve_refuses_a_file_that_is_no_export(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     bad.write_text("not an archive")

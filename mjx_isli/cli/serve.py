@@ -13,7 +13,7 @@ from typing import Any
 
 from mjx_isli import dds, serve
 from mjx_isli.atomic import write_json
-from mjx_isli.deploy import NumpyPolicy
+from mjx_isli.deploy import CommitPolicy, NumpyPolicy
 from mjx_isli.provenance import code_identity, portable_argv
 
 
@@ -24,6 +24,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=None, help="swarm size N (default: the export's)")
     p.add_argument("--rate", type=float, default=serve.RATE_HZ,
                    help="command rate, Hz (default: %(default)s)")
+    p.add_argument("--commit", type=float, default=None, metavar="P",
+                   help="an export with a leader head: once its posterior names a leader at probability P "
+                        "or more, stop probing and shadow that robot (isli eval --commit's rule)")
     p.add_argument("--stale-after", type=float, default=serve.STALE_AFTER_S,
                    help="s without a robot's pose after which the command is zero (default: %(default)s)")
     p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 0)),
@@ -62,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 1:
         raise ValueError(f"--steps={args.steps} is invalid: must be an integer >= 1")
     policy = NumpyPolicy.load(args.export)
+    if args.commit is not None:  # velocities over the node's own period, the rate it sees the poses at
+        policy = CommitPolicy(policy, args.commit, dt=1.0 / args.rate)
     n = policy.n_agents if args.n is None else args.n
     cfg = serve.ServeConfig(rate_hz=args.rate, stale_after_s=args.stale_after)
     node = serve.ProberNode(policy, n, cfg)

@@ -1,0 +1,34 @@
+"""``mjx_isli.tracking``: the tracking law and the shadow point by hand, the same in NumPy and JAX, and
+importable without JAX (the robot's path)."""
+
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_isli import tracking
+
+
+def test_track_is_a_pd_law_on_the_target():
+    p, v = np.array([1.0, -1.0]), np.array([0.1, 0.0])
+    target, v_target = np.array([1.5, -1.0]), np.array([0.0, 0.2])
+    np.testing.assert_allclose(tracking.track(p, v, target, v_target),
+                               [2.0 * 0.5 + 2.8 * -0.1, 2.8 * 0.2])
+
+
+def test_shadow_point_sits_outside_the_target_away_from_the_centroid():
+    world = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 3.0], [5.0, 5.0]])  # three agents, the prober last
+    point = tracking.shadow_point(world, 0, np)
+    centroid = world[:-1].mean(0)  # (0, 1)
+    out = (world[0] - centroid) / np.linalg.norm(world[0] - centroid)
+    np.testing.assert_allclose(point, world[0] + tracking.SHADOW_OFFSET * out)
+    np.testing.assert_allclose(np.asarray(tracking.shadow_point(jnp.asarray(world, jnp.float32), 0, jnp)),
+                               point, rtol=1e-6)
+    lone = np.array([[0.5, 0.5], [9.0, 9.0]])  # one agent is its own centroid: no direction, no offset
+    np.testing.assert_allclose(tracking.shadow_point(lone, 0, np), [0.5, 0.5])
+
+
+def test_tracking_imports_no_array_library():
+    code = ("import sys; sys.modules['jax'] = None; sys.modules['numpy'] = None; import mjx_isli.tracking")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
