@@ -21,6 +21,28 @@ def test_rollout_json(capsys):
     assert set(out["code"]) == {"commit", "dirty", "source_sha256"} and out["device"]["platform"] == "cpu"
 
 
+def test_a_result_records_the_code_as_it_was_when_the_command_started(capsys, monkeypatch):
+    """The tree may change while a long command runs (a doc edited, a commit made): the result names the
+    code that was there when it started, not when it was written."""
+    from mjx_isli import provenance
+    from mjx_isli.cli import rollout
+
+    tree = {"edited": False}
+    monkeypatch.setattr(provenance, "code_identity", lambda: {
+        "commit": "after the edit" if tree["edited"] else "at the start", "dirty": tree["edited"],
+        "source_sha256": "0"})
+    real_run = rollout.run
+
+    def edit_then_run(args):  # the tree changes once the command is under way
+        tree["edited"] = True
+        return real_run(args)
+
+    monkeypatch.setattr(rollout, "run", edit_then_run)
+    assert main(["rollout", "--policy", "random", "--n", "2", "--episodes", "1", "--json", "--no-progress",
+                 "--set", "episode.length=8"]) == 0
+    assert tree["edited"] and json.loads(capsys.readouterr().out)["code"]["commit"] == "at the start"
+
+
 def test_a_result_records_its_command_without_the_machines_folders(tmp_path):
     from mjx_isli.cli.args import portable_argv
 

@@ -49,6 +49,11 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv  # as typed: what results record (args.py)
+    # the code that runs, as it is when the command starts: a file edited while a long evaluation runs
+    # does not make its result read as made by other code (args.creation_record)
+    from mjx_isli.provenance import code_identity
+
+    args.code = code_identity()
     try:
         if args.command not in NUMPY_COMMANDS:
             from mjx_isli.cli.args import check_flags

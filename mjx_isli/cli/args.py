@@ -184,12 +184,12 @@ def prober_from_args(args: argparse.Namespace, env: Any, transfer: bool | None =
 
 def creation_record(args: argparse.Namespace) -> dict[str, Any]:
     """What a result records when it is written: the command (``portable_argv`` of ``args.argv``, the
-    arguments as ``cli.main`` received them), the code (``provenance.code_identity``: commit, whether the
-    tree was dirty, a hash of the package's sources) and the device (``evaluate.device_info``)."""
+    arguments as ``cli.main`` received them), the code (``args.code``: ``provenance.code_identity`` as
+    ``cli.main`` took it when the command started: commit, whether the tree was dirty, a hash of the
+    package's sources) and the device (``evaluate.device_info``)."""
     from mjx_isli.evaluate import device_info
-    from mjx_isli.provenance import code_identity
 
-    return {"argv": portable_argv(args.argv), "code": code_identity(), "device": device_info()}
+    return {"argv": portable_argv(args.argv), "code": args.code, "device": device_info()}
 
 
 def run_record(args: argparse.Namespace, prober: Any, env: Any) -> dict[str, Any]:
