@@ -156,3 +156,26 @@ def test_a_calibration_is_tabled_with_its_scores_and_early_stop_rule(repo_script
                     "| temperature | 0.99 | p | 0.0000 |  |  |"]
     monkeypatch.setattr(table, "ROOT", str(tmp_path / "empty"))
     assert table.calibrations() == []
+
+
+def test_the_best_committing_evaluation_of_each_n_counts_towards_its_target(repo_script, tmp_path,
+                                                                           monkeypatch):
+    """``_best_commit``: greedy ``isli eval --commit`` summaries at that N on the point mass over 10,000
+    episodes or more; sampled ones, other N, other backends and smaller runs do not count."""
+    table = repo_script("eval/results_table.py")
+    base = {"commit": 0.8, "sample": False, "n_agents": 30, "backend": "pointmass", "episodes": 10000,
+            "accuracy": 0.80}
+    files = {"a/summary_commit.json": base,
+             "b/summary_cpu10000_commit0.9.json": dict(base, commit=0.9, accuracy=0.82),
+             "b/summary_sampled_commit.json": dict(base, sample=True, accuracy=0.95),
+             "c/summary_commit_n20.json": dict(base, n_agents=20, accuracy=0.97),
+             "c/summary_mjx_commit.json": dict(base, backend="mjx", accuracy=0.96),
+             "d/summary_cpu1000_commit0.8.json": dict(base, episodes=1000, accuracy=0.99)}
+    for name, summary in files.items():
+        path = tmp_path / "eval" / "results" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(summary))
+    monkeypatch.setattr(table, "ROOT", str(tmp_path))
+    path, best = table._best_commit(30)
+    assert path.endswith(os.path.join("b", "summary_cpu10000_commit0.9.json")) and best["accuracy"] == 0.82
+    assert table._best_commit(20)[1]["accuracy"] == 0.97 and table._best_commit(10) is None
