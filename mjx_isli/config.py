@@ -368,6 +368,14 @@ def check_temperature(temperature: Any, field: str = "temperature") -> None:
         raise ValueError(f"{field}={temperature!r} is invalid: must be a finite number > 0")
 
 
+def check_commit(threshold: Any) -> None:
+    """ValueError unless ``threshold`` is a probability in (0, 1]: the leader head's commit threshold, of
+    the JAX prober (``ppo/policy_prober.CommitProber``, as ``--commit``) and of the numpy one
+    (``deploy.CommitPolicy``)."""
+    if not (_finite(threshold) and 0.0 < threshold <= 1.0):
+        raise ValueError(f"--commit={threshold!r} is invalid: a probability in (0, 1]")
+
+
 def validate(cfg: ScenarioConfig) -> None:
     """Raise ValueError naming the first invalid field."""
     positive = {

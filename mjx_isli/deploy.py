@@ -107,7 +107,7 @@ import numpy as np
 
 from mjx_isli import tracking
 from mjx_isli.atomic import atomic_write
-from mjx_isli.config import POOLINGS, check_temperature
+from mjx_isli.config import POOLINGS, check_commit, check_temperature
 
 EXPORT_KIND = "isli-numpy-policy"
 EXPORT_FORMAT = 1  # bump when the file layout changes
@@ -713,8 +713,7 @@ class CommitPolicy:
         if not policy.leader_head:
             raise ValueError(f"--commit needs an export with a leader head (network.leader_head=true); "
                              f"{policy.name} has none")
-        if not (isinstance(threshold, int | float) and 0.0 < threshold <= 1.0):
-            raise ValueError(f"--commit={threshold!r} is invalid: a probability in (0, 1]")
+        check_commit(threshold)
         step = policy.meta["ctrl_dt"] if dt is None else dt
         if not (math.isfinite(step) and step > 0):
             raise ValueError(f"dt={dt!r} is invalid: a period in seconds > 0")

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_isli.config import ScenarioConfig, check_temperature
+from mjx_isli.config import ScenarioConfig, check_commit, check_temperature
 from mjx_isli.networks.actor_critic import (
     ActorCritic,
     init_params,
@@ -104,8 +104,7 @@ class CommitProber:
         if not prober.leader_estimate:
             raise ValueError(f"--commit needs a prober with a leader head (network.leader_head=true); "
                              f"{prober.name} has none")
-        if not 0.0 < threshold <= 1.0:
-            raise ValueError(f"--commit={threshold!r} is invalid: a probability in (0, 1]")
+        check_commit(threshold)
         # here, not at module level: baselines reaches the env and brax, which the report scripts that
         # import mjx_isli.ppo (eval/model_card.py) do not load
         from mjx_isli import baselines
