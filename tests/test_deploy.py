@@ -399,19 +399,24 @@ def test_export_without_network_pooling_loads_as_flatten(exported, env):
         policy.step(policy.reset(), np.zeros((5, 2)), True)
 
 
+def _malformed_is_rejected(arrays: dict, change: dict, message: str, array: str) -> None:
+    """The export ``arrays`` with its network metadata changed (a None value: the field removed) is refused
+    with ``message``, and without the array ``array`` by that array's name."""
+    meta = json.loads(str(arrays["meta"]))
+    net = {k: v for k, v in {**meta["network"], **change}.items() if v is not None}
+    with pytest.raises(ValueError, match=message):
+        NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": net}))})
+    with pytest.raises(ValueError, match=f"array '{array}' is missing"):
+        NumpyPolicy({k: v for k, v in arrays.items() if k != array})
+
+
 @pytest.mark.parametrize("change, message", [
     ({"token_dim": None}, "meta field 'network.token_dim' is missing"),
     ({"n_heads": 0}, r"network.n_heads=0 is invalid"),
     ({"token_dim": 7}, r"network.token_dim=7 is invalid: must be divisible by network.n_heads=2"),
     ({"n_queries": 3}, r"array 'pool.queries' is float32\[2, 2, 4\], expected float32\[3, 2, 4\]")])
 def test_malformed_attention_exports_are_rejected_by_name(pooled, change, message):
-    arrays = pooled[2]
-    meta = json.loads(str(arrays["meta"]))
-    net = {k: v for k, v in {**meta["network"], **change}.items() if v is not None}
-    with pytest.raises(ValueError, match=message):
-        NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": net}))})
-    with pytest.raises(ValueError, match="array 'pool.out.bias' is missing"):
-        NumpyPolicy({k: v for k, v in arrays.items() if k != "pool.out.bias"})
+    _malformed_is_rejected(pooled[2], change, message, "pool.out.bias")
 
 
 def test_cli_export_and_its_errors(tmp_path, capsys):
@@ -605,13 +610,7 @@ def test_relational_policy_refuses_a_carry_without_the_previous_observation(rela
     ({"leader_head": False},
      r"array 'actor.dense_0.kernel' is float32\[19, 16\], expected float32\[16, 16\]")])
 def test_malformed_relational_exports_are_rejected_by_name(relational, change, message):
-    arrays = relational[2]
-    meta = json.loads(str(arrays["meta"]))
-    net = {k: v for k, v in {**meta["network"], **change}.items() if v is not None}
-    with pytest.raises(ValueError, match=message):
-        NumpyPolicy({**arrays, "meta": np.array(json.dumps({**meta, "network": net}))})
-    with pytest.raises(ValueError, match="array 'leader.decay' is missing"):
-        NumpyPolicy({k: v for k, v in arrays.items() if k != "leader.decay"})
+    _malformed_is_rejected(relational[2], change, message, "leader.decay")
 
 
 def test_relational_policy_runs_without_jax_at_another_swarm_size(relational, tmp_path):
