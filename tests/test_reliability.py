@@ -304,6 +304,13 @@ def _lines(path: str) -> int:
         return f.read().count(b"\n")
 
 
+def _wait_for_lines(child: subprocess.Popen, path: str, lines: int, deadline: float) -> None:
+    """Poll every millisecond until the file at ``path`` has ``lines`` lines, ``child`` has exited, or the
+    monotonic clock passes ``deadline``."""
+    while child.poll() is None and time.monotonic() < deadline and _lines(path) < lines:
+        time.sleep(0.001)
+
+
 def _train_child(out: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", TRAIN_CHILD, out, repr(LONG)], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -316,6 +323,10 @@ def test_training_killed_at_random_points_resumes_bit_identically_and_logs_each_
     full_dir = str(tmp_path / "full")
     full = run_training(trainer, full_dir, run_meta(trainer, "cue", None, seed=3), progress=False)
     rng = np.random.default_rng(0)
+    # the kill points are host calls, one drawn in each third of 4..46, not times: on a fast CPU the
+    # whole run can take less than a second after its compile, and a kill drawn in seconds missed it
+    bins = np.linspace(4, 46, KILLS + 1).astype(int)  # 14 calls (70 ms here) from the last to the end
+    targets = [int(rng.integers(lo, hi)) for lo, hi in zip(bins[:-1], bins[1:], strict=True)]
     killed_dir, kills = str(tmp_path / "killed"), 0
     for _ in range(KILLS + 10):  # bounded: a kill that comes after the run finished counts as none
         child = _train_child(killed_dir)
@@ -323,10 +334,11 @@ def test_training_killed_at_random_points_resumes_bit_identically_and_logs_each_
         try:
             if kills < KILLS:
                 deadline = time.monotonic() + 120
-                start = _lines(metrics)
-                while child.poll() is None and time.monotonic() < deadline and _lines(metrics) <= start:
-                    time.sleep(0.01)  # until this process has logged a host call of its own
-                time.sleep(rng.uniform(0.0, 1.0))
+                # until this process has logged a host call of its own (a resumed run first cuts the log
+                # back to its checkpoint), then until it reaches the drawn call
+                _wait_for_lines(child, metrics, _lines(metrics) + 1, deadline)
+                _wait_for_lines(child, metrics, targets[kills], deadline)
+                time.sleep(rng.uniform(0.0, 0.005))  # somewhere inside the next call
                 if child.poll() is None:
                     os.kill(child.pid, signal.SIGKILL)
                     kills += 1
