@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mjx_isli import tracking
 from mjx_isli.config import ProberConfig
 
 
@@ -27,7 +28,4 @@ def to_accel(action: jax.Array, cfg: ProberConfig, mode: str) -> jax.Array:
 
 def from_accel(accel: jax.Array, cfg: ProberConfig, mode: str) -> jax.Array:
     """Nearest env action to a desired acceleration (..., 2) m/s^2 (used by the baseline probers)."""
-    unit = jnp.clip(accel / cfg.max_accel, -1.0, 1.0)
-    if mode == "discrete":
-        return jnp.round((unit + 1.0) * 0.5 * (cfg.action_bins - 1)).astype(jnp.int32)
-    return unit.astype(jnp.float32)
+    return tracking.action_of_accel(accel, cfg.max_accel, cfg.action_bins, mode, jnp)

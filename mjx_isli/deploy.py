@@ -702,12 +702,13 @@ class CommitPolicy:
     """``policy_prober.CommitProber`` in NumPy: an export with a leader head probes with its policy until
     the head's posterior peak first reaches ``threshold``; from then to the episode's end it shadows the
     head's most likely leader (re-chosen every step) with the baselines' tracking law
-    (``tracking.track`` on ``tracking.shadow_point``), the action the nearest on the export's grid, as
-    ``actions.from_accel`` rounds it. Velocities are finite differences of successive observations over
-    ``dt`` (s; the export's ``ctrl_dt`` unless given: a node stepping at another rate passes its period),
-    zero on an episode's first step. Its interface is ``NumpyPolicy``'s (``step``,
-    ``step_with_estimate``, ``reset``, ``accel``, ``velocity_command`` and the metadata); the carry is
-    (the policy's carry, the previous world positions (N + 1, 2) or None, whether it has committed)."""
+    (``tracking.track`` on ``tracking.shadow_point``), the action the nearest on the export's grid
+    (``tracking.action_of_accel``, which ``actions.from_accel`` is too). Velocities are finite differences
+    of successive observations over ``dt`` (s; the export's ``ctrl_dt`` unless given: a node stepping at
+    another rate passes its period), zero on an episode's first step. Its interface is ``NumpyPolicy``'s
+    (``step``, ``step_with_estimate``, ``reset``, ``accel``, ``velocity_command`` and the metadata); the
+    carry is (the policy's carry, the previous world positions (N + 1, 2) or None, whether it has
+    committed)."""
 
     def __init__(self, policy: NumpyPolicy, threshold: float, dt: float | None = None):
         if not policy.leader_head:
@@ -741,17 +742,13 @@ class CommitPolicy:
         inner, prev, committed = carry
         inner, action, posterior = self.policy.step_with_estimate(inner, obs, first, rng, temperature)
         rows = np.asarray(obs, np.float32).reshape(-1, 2)  # checked by the policy's step
-        world = np.concatenate([rows[:-1] + rows[-1], rows[-1:]])  # observations.world_positions
+        world = tracking.world_positions(rows, np)
         vel = np.zeros_like(world) if first else (world - prev) / self.dt
         committed = (bool(committed) and not first) or bool(posterior.max() >= np.float32(self.threshold))
         if committed:
             leader = int(np.argmax(posterior))
             accel = tracking.track(world[-1], vel[-1], tracking.shadow_point(world, leader, np), vel[leader])
-            unit = np.clip(accel / self.max_accel, -1.0, 1.0)
-            if self.action_mode == "discrete":
-                action = np.round((unit + 1.0) * 0.5 * (self.action_bins - 1)).astype(np.int32)
-            else:
-                action = unit.astype(np.float32)
+            action = tracking.action_of_accel(accel, self.max_accel, self.action_bins, self.action_mode, np)
         return (inner, world, committed), action, posterior
 
     def accel(self, action: np.ndarray) -> np.ndarray:

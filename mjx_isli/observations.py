@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_isli import tracking
 from mjx_isli.config import ScenarioConfig
 
 
@@ -45,6 +46,4 @@ def observation_bounds(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
 
 def world_positions(obs: jax.Array) -> jax.Array:
     """Invert ``observe``: (..., 2 (N + 1)) observation -> (..., N + 1, 2) world positions."""
-    r = rows(obs)
-    prober = r[..., -1:, :]
-    return jnp.concatenate([r[..., :-1, :] + prober, prober], axis=-2)
+    return tracking.world_positions(rows(obs), jnp)

@@ -1,13 +1,15 @@
-"""``mjx_isli.tracking``: the tracking law and the shadow point by hand, the same in NumPy and JAX, and
-importable without JAX (the robot's path)."""
+"""``mjx_isli.tracking``: the tracking law, the shadow point and the two conversions by hand, the same in
+NumPy and JAX, and importable without JAX (the robot's path)."""
 
 import subprocess
 import sys
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjx_isli import tracking
+from mjx_isli.observations import observe
 
 
 def test_track_is_a_pd_law_on_the_target():
@@ -27,6 +29,23 @@ def test_shadow_point_sits_outside_the_target_away_from_the_centroid():
                                point, rtol=1e-6)
     lone = np.array([[0.5, 0.5], [9.0, 9.0]])  # one agent is its own centroid: no direction, no offset
     np.testing.assert_allclose(tracking.shadow_point(lone, 0, np), [0.5, 0.5])
+
+
+def test_world_positions_invert_the_observation():
+    world = np.array([[[1.0, 2.0], [-0.5, 0.25], [3.0, -1.0]], [[0.0, 0.0], [1.0, 1.0], [-2.0, 0.5]]])
+    rows = np.stack([np.asarray(observe(jnp.asarray(w, jnp.float32))).reshape(-1, 2) for w in world])
+    np.testing.assert_allclose(tracking.world_positions(rows, np), world, rtol=1e-6)  # batched, NumPy
+    np.testing.assert_allclose(np.asarray(tracking.world_positions(jnp.asarray(rows), jnp)), world, rtol=1e-6)
+
+
+@pytest.mark.parametrize("xp", [np, jnp], ids=["numpy", "jax"])
+def test_action_of_accel_is_the_nearest_grid_point_or_the_clipped_unit(xp):
+    accel = xp.asarray([[0.0, 0.19], [0.21, -5.0], [1.0, -0.35]], dtype=xp.float32)  # max 1 m/s^2, 11 bins
+    np.testing.assert_array_equal(np.asarray(tracking.action_of_accel(accel, 1.0, 11, "discrete", xp)),
+                                  [[5, 6], [6, 0], [10, 3]])  # the grid's step is 0.2 m/s^2
+    unit = tracking.action_of_accel(accel, 2.0, 11, "continuous", xp)
+    assert unit.dtype == xp.float32
+    np.testing.assert_allclose(np.asarray(unit), [[0.0, 0.095], [0.105, -1.0], [0.5, -0.175]], rtol=1e-6)
 
 
 def test_tracking_imports_no_array_library():
