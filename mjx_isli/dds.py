@@ -133,6 +133,7 @@ class ServeStats:
                 "counts": None if last is None else last.counts.tolist(),
                 "belief": None if last is None else last.belief.tolist(),
                 "estimate": None if last is None or last.estimate is None else last.estimate.tolist(),
+                "committed_stamp": node.committed_stamp,
                 "status": node.status}
 
 

@@ -728,6 +728,11 @@ class CommitPolicy:
     def reset(self) -> tuple:
         return self.policy.reset(), None, False
 
+    @staticmethod
+    def committed(carry: tuple) -> bool:
+        """Whether the prober whose carry (from ``step``) this is has committed: it shadows from then on."""
+        return bool(carry[2])
+
     def step(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
              temperature: float = 1.0) -> tuple[tuple, np.ndarray]:
         carry, action, _ = self.step_with_estimate(carry, obs, first, rng, temperature)

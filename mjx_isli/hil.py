@@ -7,8 +7,8 @@ One episode, control step k = 0 .. steps-1, each ``ctrl_dt / speed`` wall second
               k ctrl_dt s, yaw 0 (the env's robots keep their heading: a point mass has none)
     listen    until the next step's time: each Twist on cmd_vel is held back ``latency`` + U[0, ``jitter``]
               (s of the sim clock: the injected transport delay), the first TwistStamped answering each
-              step's poses (its stamp names them) gives the pose-to-command latency, each belief is
-              recorded
+              step's poses (its stamp names them) gives the pose-to-command latency, each belief (and
+              an export's leader-head estimate) is recorded
     actuate   the newest released Twist, turned to the world frame by the prober's yaw, becomes the
               acceleration that reaches that velocity in one step, (v_cmd - v) / ctrl_dt, the env's
               continuous action a / max_accel; no Twist released since the last step is a missed deadline
@@ -18,7 +18,9 @@ One episode, control step k = 0 .. steps-1, each ``ctrl_dt / speed`` wall second
 The env is the scenario's own with ``episode.action_mode`` continuous, which moves nothing but how the
 prober's acceleration is given (actions.to_accel). ``in_process`` runs the same episode (the same key)
 with the exported policy in this process, optionally with ``loop.act_latency`` steps of actuation delay,
-which is what the DDS loop adds to it: the served identification should match one of those.
+which is what the DDS loop adds to it: the served identification should match one of those. With
+``--commit P`` the served prober runs ``isli serve --commit P`` and the in-process one the same rule
+(deploy.CommitPolicy); each reports the control step it committed at.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import numpy as np
 
 from mjx_isli import calibration, dds, rosbag, serve
 from mjx_isli.config import ScenarioConfig
-from mjx_isli.deploy import NumpyPolicy
+from mjx_isli.deploy import CommitPolicy, NumpyPolicy
 from mjx_isli.env import make_env
 
 POSE_ARRAY_TOPIC = "/mocap/poses"
@@ -41,7 +43,8 @@ CONNECT_TIMEOUT_S = 60.0  # wall s to wait for the served prober's first command
 # (loading the export, timing the rate, DDS discovery) takes seconds on a busy 2-core CPU
 POLL_S = 5e-4  # wall s between polls of the readers while a step waits; chosen here, 1/25 of a 12.5 ms period
 BAG_TYPES = {POSE_ARRAY_TOPIC: "geometry_msgs/msg/PoseArray", dds.CMD_TOPIC: "geometry_msgs/msg/Twist",
-             dds.BELIEF_TOPIC: "std_msgs/msg/Float32MultiArray"}
+             dds.BELIEF_TOPIC: "std_msgs/msg/Float32MultiArray",
+             dds.ESTIMATE_TOPIC: "std_msgs/msg/Float32MultiArray"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,21 +62,27 @@ def sim_env(cfg: ScenarioConfig, backend: str):
     return make_env(dataclasses.replace(cfg, episode=episode), backend=backend)
 
 
-def in_process(policy: NumpyPolicy, cfg: ScenarioConfig, backend: str, seed: int, steps: int,
+def in_process(policy: NumpyPolicy | CommitPolicy, cfg: ScenarioConfig, backend: str, seed: int, steps: int,
                act_latency: int = 0) -> dict[str, Any]:
     """The episode of ``seed`` run here: the export's greedy actions in the scenario's own env, the
-    commands delayed ``act_latency`` control steps (loop.act_latency). -> leader, choice, counts (N,)."""
+    commands delayed ``act_latency`` control steps (loop.act_latency). -> leader, choice, counts (N,), and
+    for a ``CommitPolicy`` the step it committed at (None if it never did)."""
     if act_latency:
         cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, act_latency=act_latency))
     env = make_env(cfg, backend=backend)
     state, step = env.reset(jax.random.PRNGKey(seed)), jax.jit(env.step)
-    carry = policy.reset()
+    carry, committed_at = policy.reset(), None
     for k in range(steps):
         carry, action = policy.step(carry, np.asarray(state.obs), k == 0)
+        if isinstance(policy, CommitPolicy) and committed_at is None and policy.committed(carry):
+            committed_at = k
         state = step(state, action)
     counts = np.asarray(state.pipeline_state.counts)
-    return {"leader": int(state.pipeline_state.leader), "choice": int(calibration.unique_argmax(counts)),
-            "counts": counts.tolist()}
+    out = {"leader": int(state.pipeline_state.leader), "choice": int(calibration.unique_argmax(counts)),
+           "counts": counts.tolist()}
+    if isinstance(policy, CommitPolicy):
+        out["committed_at"] = committed_at
+    return out
 
 
 def _pose_array(m: Any, positions: np.ndarray, t: float) -> Any:
@@ -92,6 +101,7 @@ def run_episode(env: Any, seed: int, hc: HilConfig, dp: Any, rng: np.random.Gene
     cmd_r = dds.reader(dp, dds.CMD_TOPIC, m.Twist)
     stamped_r = dds.reader(dp, dds.CMD_STAMPED_TOPIC, m.TwistStamped)
     belief_r = dds.reader(dp, dds.BELIEF_TOPIC, m.Float32MultiArray)
+    estimate_r = dds.reader(dp, dds.ESTIMATE_TOPIC, m.Float32MultiArray)
     give_up = time.monotonic() + CONNECT_TIMEOUT_S
     while not dds.take(cmd_r):  # the node publishes zero commands until poses come: it is up and matched
         if not alive():
@@ -109,7 +119,7 @@ def run_episode(env: Any, seed: int, hc: HilConfig, dp: Any, rng: np.random.Gene
     # compiles once for each (its cache holds two entries after two calls, measured), and a compile inside
     # the episode stalls it (MJX on this CPU: 23 s)
     jax.block_until_ready(step(step(state, np.zeros(2, np.float32)), np.zeros(2, np.float32)))
-    for r in (cmd_r, stamped_r, belief_r):  # the node's zero commands while it waited for poses
+    for r in (cmd_r, stamped_r, belief_r, estimate_r):  # the node's zero commands while it waited for poses
         dds.take(r)
     period = dt / hc.speed
     queue: list[tuple[float, tuple[float, float, float]]] = []  # (release wall s, twist)
@@ -139,9 +149,10 @@ def run_episode(env: Any, seed: int, hc: HilConfig, dp: Any, rng: np.random.Gene
                 answered = round(m.seconds(s.header.stamp) / dt)
                 if answered in published and answered not in latency:  # its first answer only
                     latency[answered] = now - published[answered]
-            for b in dds.take(belief_r):
-                if bag:
-                    messages.append((dds.BELIEF_TOPIC, round(sim_time(now) * 1e9), b.serialize()))
+            for topic, reader in ((dds.BELIEF_TOPIC, belief_r), (dds.ESTIMATE_TOPIC, estimate_r)):
+                for b in dds.take(reader):
+                    if bag:
+                        messages.append((topic, round(sim_time(now) * 1e9), b.serialize()))
             if now >= boundary:
                 break
             time.sleep(min(POLL_S, boundary - now))
@@ -159,8 +170,9 @@ def run_episode(env: Any, seed: int, hc: HilConfig, dp: Any, rng: np.random.Gene
         sim_s.append(time.monotonic() - t0)
         behind += time.monotonic() > boundary + period / 2  # the next poses go out over half a period late
     counts = np.asarray(state.pipeline_state.counts)
-    if bag:
-        rosbag.write_messages(bag, BAG_TYPES, messages)
+    if bag:  # the topics that carried messages: the estimate only from an export with a leader head
+        carried = {topic for topic, _, _ in messages}
+        rosbag.write_messages(bag, {t: kind for t, kind in BAG_TYPES.items() if t in carried}, messages)
     chosen = int(calibration.unique_argmax(counts))
     return {"seed": seed, "leader": int(state.pipeline_state.leader), "choice": chosen,
             "counts": counts.tolist(), "identified": chosen == int(state.pipeline_state.leader),

@@ -39,7 +39,7 @@ import numpy as np
 
 from mjx_isli import calibration, mecanum
 from mjx_isli.config import MjxConfig, ProberConfig
-from mjx_isli.deploy import NumpyPolicy
+from mjx_isli.deploy import CommitPolicy, NumpyPolicy
 
 RATE_HZ = 10.0  # Hz, the command rate; paper section IV: the robots' 10 Hz loop under motion capture
 STALE_AFTER_S = 0.5  # s, a pose older than this stops the prober; chosen here: 5 periods at 10 Hz
@@ -149,7 +149,7 @@ class ProberNode:
     """The prober's control loop for a swarm of ``n_agents`` (robots 0 .. N-1, the prober N). Times
     (``now``, received) are seconds of one monotonic clock, stamps seconds of the poses' own clock."""
 
-    def __init__(self, policy: NumpyPolicy, n_agents: int, cfg: ServeConfig = ServeConfig(),
+    def __init__(self, policy: NumpyPolicy | CommitPolicy, n_agents: int, cfg: ServeConfig = ServeConfig(),
                  log: Callable[[str], None] = _stderr):
         check_swarm(policy, n_agents)
         self.policy, self.n, self.cfg, self.log = policy, n_agents, cfg, log
@@ -162,6 +162,8 @@ class ProberNode:
         self.velocity = np.zeros(2, np.float32)  # m/s, the integral of the held accelerations
         self.counts = np.zeros(n_agents, np.int64)
         self.estimate: np.ndarray | None = None  # the leader head's posterior after the last step
+        self.committed_stamp: float | None = None  # a CommitPolicy's: the stamp (s) of the poses that it
+        # committed on (None: not yet, or the policy does not commit)
         self.half = np.asarray(policy.meta["obs_high"], np.float32)[-1]  # m, the arena's half extents
         self.rejected: Counter[str] = Counter()
         self.status = "waiting"  # "ok", or why the command is zero: "waiting [robots]", "stale [robots]"
@@ -233,6 +235,9 @@ class ProberNode:
         obs = np.concatenate([pos[:-1] - pos[-1], pos[-1:]], axis=0)
         self.carry, action, self.estimate = self.policy.step_with_estimate(self.carry, obs, not self.started)
         self.started = True
+        if isinstance(self.policy, CommitPolicy) and self.committed_stamp is None \
+                and self.policy.committed(self.carry):
+            self.committed_stamp = float(self.stamp.max())
         period = self.cfg.period
         v = self.policy.velocity_command(self.velocity, action, period)
         inner = self.half - np.float32(self.cfg.wall_margin)

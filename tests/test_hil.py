@@ -27,7 +27,8 @@ def test_percentiles_in_ms():  # hil's and the served loop's latency figures (dd
 
 
 @pytest.mark.parametrize("argv, message", [(["--latency", "-0.1"], "--latency=-0.1 is invalid"),
-                                           (["--jitter", "nan"], "--jitter=nan is invalid")])
+                                           (["--jitter", "nan"], "--jitter=nan is invalid"),
+                                           (["--commit", "1.5"], "--commit=1.5 is invalid")])
 def test_bad_flags_are_one_line(tmp_path, capsys, argv, message):
     assert main(["hil", "--export", "none.npz", "--out", str(tmp_path / "out"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -86,3 +87,40 @@ def test_results_table_has_a_row_per_hil_run(repo_script, tmp_path, monkeypatch)
     assert lines[-1] == ("| results/hil_demo | pointmass, N = 6 | 2 x 1024 | x2 | 50 + U[0, 20] ms | 0.500 "
                          "| 2 of 2 | 31.0 / 44.3 ms | 7 of 2048 | 2.05 / 6.77 ms | 1 | 2 KiB | cpu "
                          "| `isli hil --export p.npz`, the export of `models/pointmass-n6` (update 736) |")
+
+
+@pytest.mark.slow
+def test_a_committing_prober_over_loopback_dds_commits_and_publishes_its_estimate(tmp_path):
+    """``--commit 0.8`` with the shipped N = 30 leader-head prober, 300 steps at twice real time (domain
+    95, 127.0.0.1 only; at four times a loaded 2-core CPU failed serve's rate check, N = 30's step taking
+    over half the 12.5 ms period): the served prober and the in-process one each commit inside the episode
+    (seed 0's commits at steps 87 to 121 on a 2-core CPU), and the bag holds the head's posterior; an
+    export without a leader head is refused in one line before any process starts."""
+    from rosbags.rosbag2 import Reader
+
+    from mjx_isli import ros_msgs as m
+    from mjx_isli.deploy import export_policy
+
+    export = str(tmp_path / "leader.npz")
+    export_policy(os.path.join(ROOT, "models", "pointmass-n30-leader"), export)
+    out = tmp_path / "hil"
+    assert main(["hil", "--export", export, "--commit", "0.8", "--steps", "300", "--speed", "2",
+                 "--domain", "95", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    ep = summary["episode_results"][0]
+    assert summary["commit"] == 0.8 and summary["n_agents"] == 30
+    assert ep["committed_at"] is not None and 0 <= ep["committed_at"] < 300
+    assert len(ep["in_process"]["committed_at"]) == len(ep["in_process"]["act_latency"])
+    assert ep["in_process"]["committed_at"][0] is not None
+    with Reader(str(out / "bag")) as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+        raw = next(raw for c, _, raw in bag.messages() if c.topic == "/leader_estimate")
+    estimates = counts["/leader_estimate"]
+    assert estimates > 200 and abs(estimates - counts["/leader_belief"]) <= 1  # one a policy step
+    posterior = np.asarray(m.Float32MultiArray.deserialize(raw).data)
+    assert posterior.shape == (30,) and posterior.sum() == pytest.approx(1.0, abs=1e-4)
+
+    plain = str(tmp_path / "plain.npz")
+    export_policy(MODEL, plain)
+    assert main(["hil", "--export", plain, "--commit", "0.8", "--out", str(tmp_path / "refused")]) == 2
+    assert not (tmp_path / "refused").exists()

@@ -273,14 +273,16 @@ def test_a_committing_node_shadows_its_estimate_once_sure(leader_export):
 
     policy = NumpyPolicy.load(leader_export)
     positions = [[(1.0, 1.0), (-1.0, 0.5), (0.0, 0.0)], [(1.02, 1.0), (-1.0, 0.52), (0.0, 0.01)]]
-    ticks = {}
+    ticks, nodes = {}, {}
     for name, wrapped in (("policy", policy), ("never", CommitPolicy(policy, 1.0, dt=0.1)),
                           ("at once", CommitPolicy(policy, 1e-3, dt=0.1))):
-        node = serve.ProberNode(wrapped, 2, log=lambda line: None)
+        node = nodes[name] = serve.ProberNode(wrapped, 2, log=lambda line: None)
         ticks[name] = []
         for k, swarm in enumerate(positions):
             feed(node, 0.1 * k, swarm)
             ticks[name].append(node.tick(0.1 * k))
+    # the stamp of the poses it committed on: none for a policy that does not commit or never did
+    assert [nodes[name].committed_stamp for name in ticks] == [None, None, ticks["at once"][0].stamp]
     assert [t.twist for t in ticks["never"]] == [t.twist for t in ticks["policy"]]
     assert all(np.array_equal(a.estimate, b.estimate) for a, b in zip(ticks["never"], ticks["policy"],
                                                                       strict=True))

@@ -16,7 +16,8 @@ import numpy as np
 from mjx_isli import hil
 from mjx_isli.atomic import write_json
 from mjx_isli.cli.args import add_scenario_args, check_out, creation_record, scenario_from_args
-from mjx_isli.deploy import NumpyPolicy
+from mjx_isli.config import check_commit
+from mjx_isli.deploy import CommitPolicy, NumpyPolicy
 
 DOMAIN = 77  # DDS domain id of the loop; chosen here: away from ROS 2's default 0, in [0, 232]
 SERVE_EXIT_S = 10.0  # wall s the served prober gets to write its measurements once told to stop
@@ -34,6 +35,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="times faster than real time (default: 1)")
     p.add_argument("--latency", type=float, default=0.0, help="s added to every command (sim clock)")
     p.add_argument("--jitter", type=float, default=0.0, help="s, uniform [0, J] added per command")
+    p.add_argument("--commit", type=float, default=None, metavar="P",
+                   help="an export with a leader head: serve it with isli serve --commit P (probe until the "
+                        "head names a leader at probability P, then shadow it), and run the same rule in "
+                        "process")
     p.add_argument("--domain", type=int, default=DOMAIN, help="DDS domain id (default: %(default)s)")
     p.add_argument("--out", required=True, help="folder: summary.json, the served prober's logs, the bag")
     p.set_defaults(func=run)
@@ -42,9 +47,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def serve_command(args: argparse.Namespace, n: int, rate: float, stats: str) -> list[str]:
     """The served prober's command line: ``isli serve`` on loopback DDS, poses as one PoseArray."""
+    commit = [] if args.commit is None else ["--commit", repr(args.commit)]
     return [sys.executable, "-m", "mjx_isli.cli", "serve", "--export", args.export, "--n", str(n),
             "--loopback", "--domain", str(args.domain), "--pose-array", hil.POSE_ARRAY_TOPIC,
-            "--rate", repr(rate), "--time-scale", repr(args.speed), "--stats-out", stats]
+            "--rate", repr(rate), "--time-scale", repr(args.speed), "--stats-out", stats, *commit]
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -63,8 +69,12 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"--{name}={value} is invalid: must be a finite number of seconds >= 0")
+    if args.commit is not None:
+        check_commit(args.commit)
     check_out(args.out, "folder")
     policy = NumpyPolicy.load(args.export)
+    if args.commit is not None:  # the export has a leader head, before any process starts
+        policy = CommitPolicy(policy, args.commit)
     if args.n is None:
         args.n = policy.n_agents
     cfg = scenario_from_args(args)
@@ -99,10 +109,16 @@ def run(args: argparse.Namespace) -> int:
         twins = [hil.in_process(policy, cfg, args.backend, seed, steps, lat) for lat in latencies]
         ep["in_process"] = {"act_latency": latencies, "choice": [t["choice"] for t in twins]}
         ep["matches_in_process"] = ep["choice"] in ep["in_process"]["choice"]
+        if args.commit is not None:  # the control step each committed at, served and in process
+            stamp = ep["serve"]["committed_stamp"]
+            ep["committed_at"] = None if stamp is None else round(stamp / dt)
+            ep["in_process"]["committed_at"] = [t["committed_at"] for t in twins]
         episodes.append(ep)
+        committed = "" if args.commit is None else (
+            f", committed at step {ep['committed_at']} (in process: {ep['in_process']['committed_at']})")
         print(f"episode {i}: leader {ep['leader']}, served prober's choice {ep['choice']} (in process at "
-              f"{latencies} steps of latency: {ep['in_process']['choice']}), {ep['held_steps']} of {steps} "
-              f"steps without a fresh command, pose-to-command latency p50 "
+              f"{latencies} steps of latency: {ep['in_process']['choice']}){committed}, "
+              f"{ep['held_steps']} of {steps} steps without a fresh command, pose-to-command latency p50 "
               f"{ep['latency_sim_ms']['p50']:.1f} ms p99 {ep['latency_sim_ms']['p99']:.1f} ms (sim clock)")
         if ep["sim_behind_steps"]:
             print(f"episode {i}: the simulator fell behind at {ep['sim_behind_steps']} of {steps} steps "
@@ -113,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
                "n_agents": cfg.swarm.n_agents,
                "seed": args.seed, "episodes": len(episodes), "steps": steps, "ctrl_dt": dt,
                "speed": args.speed,
-               "latency_s": args.latency, "jitter_s": args.jitter, "overrides": list(args.set or []),
+               "latency_s": args.latency, "jitter_s": args.jitter, "commit": args.commit,
+               "overrides": list(args.set or []),
                "accuracy": float(np.mean([e["identified"] for e in episodes])),
                "matches_in_process": int(sum(e["matches_in_process"] for e in episodes)),
                "held_steps": int(sum(e["held_steps"] for e in episodes)),
