@@ -701,14 +701,14 @@ class NumpyPolicy:
 class CommitPolicy:
     """``policy_prober.CommitProber`` in NumPy: an export with a leader head probes with its policy until
     the head's posterior peak first reaches ``threshold``; from then to the episode's end it shadows the
-    head's most likely leader (re-chosen every step) with the baselines' tracking law
+    robot the head named at that step with the baselines' tracking law
     (``tracking.track`` on ``tracking.shadow_point``), the action the nearest on the export's grid
     (``tracking.action_of_accel``, which ``actions.from_accel`` is too). Velocities are finite differences
     of successive observations over ``dt`` (s; the export's ``ctrl_dt`` unless given: a node stepping at
     another rate passes its period), zero on an episode's first step. Its interface is ``NumpyPolicy``'s
     (``step``, ``step_with_estimate``, ``reset``, ``accel``, ``velocity_command`` and the metadata); the
-    carry is (the policy's carry, the previous world positions (N + 1, 2) or None, whether it has
-    committed)."""
+    carry is (the policy's carry, the previous world positions (N + 1, 2) or None, the robot it shadows
+    or None before it commits)."""
 
     def __init__(self, policy: NumpyPolicy, threshold: float, dt: float | None = None):
         if not policy.leader_head:
@@ -731,7 +731,7 @@ class CommitPolicy:
     @staticmethod
     def committed(carry: tuple) -> bool:
         """Whether the prober whose carry (from ``step``) this is has committed: it shadows from then on."""
-        return bool(carry[2])
+        return carry[2] is not None
 
     def step(self, carry: tuple, obs: Any, first: bool, rng: np.random.Generator | None = None,
              temperature: float = 1.0) -> tuple[tuple, np.ndarray]:
@@ -743,18 +743,18 @@ class CommitPolicy:
         """``NumpyPolicy.step_with_estimate``, the action the shadowing one once committed."""
         if not isinstance(carry, tuple) or len(carry) != 3:
             raise ValueError("carry must be a tuple of 3 entries (from reset() or step()): the policy's "
-                             "carry, the previous world positions and whether it has committed")
-        inner, prev, committed = carry
+                             "carry, the previous world positions and the robot it shadows or None")
+        inner, prev, target = carry
         inner, action, posterior = self.policy.step_with_estimate(inner, obs, first, rng, temperature)
         rows = np.asarray(obs, np.float32).reshape(-1, 2)  # checked by the policy's step
         world = tracking.world_positions(rows, np)
         vel = np.zeros_like(world) if first else (world - prev) / self.dt
-        committed = (bool(committed) and not first) or bool(posterior.max() >= np.float32(self.threshold))
-        if committed:
-            leader = int(np.argmax(posterior))
-            accel = tracking.track(world[-1], vel[-1], tracking.shadow_point(world, leader, np), vel[leader])
+        if first or target is None:  # held once chosen, to the episode's end (CommitProber's why)
+            target = int(np.argmax(posterior)) if posterior.max() >= np.float32(self.threshold) else None
+        if target is not None:
+            accel = tracking.track(world[-1], vel[-1], tracking.shadow_point(world, target, np), vel[target])
             action = tracking.action_of_accel(accel, self.max_accel, self.action_bins, self.action_mode, np)
-        return (inner, world, committed), action, posterior
+        return (inner, world, target), action, posterior
 
     def accel(self, action: np.ndarray) -> np.ndarray:
         return self.policy.accel(action)

@@ -539,14 +539,19 @@ def test_commit_policy_acts_as_the_jax_commit_prober(env, relational):
                                   env.cfg)
         fn = jax.jit(lambda c, o, f, p=jax_prober: p.act_with_estimate(c, o, f, None, key))
         ours = CommitPolicy(policy, threshold)
-        carry_j, carry_n, committed = jax_prober.init_carry(1), ours.reset(), []
+        carry_j, carry_n, committed, targets = jax_prober.init_carry(1), ours.reset(), [False], [None]
         for t, obs in enumerate(walk):
             first = t in resets
             carry_j, a_j, _ = fn(carry_j, jnp.asarray(obs.reshape(1, -1)), jnp.array([first]))
             carry_n, a_n, _ = ours.step_with_estimate(carry_n, obs, first)
             assert np.array_equal(a_n, np.asarray(a_j)[0]) and a_n.dtype == np.int32, (threshold, t)
-            assert carry_n[2] == bool(np.asarray(carry_j[2])[0])
-            committed.append(carry_n[2])
+            assert ours.committed(carry_n) == bool(np.asarray(carry_j[2])[0])
+            if ours.committed(carry_n):  # the same robot shadowed, held from the commit on
+                assert carry_n[2] == int(np.asarray(carry_j[1].target)[0])
+                assert first or not committed[-1] or carry_n[2] == targets[-1]
+            committed.append(ours.committed(carry_n))
+            targets.append(carry_n[2])
+        committed = committed[1:]
         assert any(committed) == (threshold < 1.0)
         if threshold == mid:
             assert not committed[0] and committed[7] and not committed[8]  # the next episode starts afresh

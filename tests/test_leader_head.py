@@ -160,7 +160,7 @@ def test_the_episode_runner_records_the_heads_posterior(pointmass_rollout):
         make_runner(env, make_baseline("oracle", env.cfg), record_counts_every=4, record_estimate=True)
 
 
-def test_commit_prober_probes_until_its_head_is_sure_then_shadows_its_most_likely_leader(head_net):
+def test_commit_prober_probes_until_its_head_is_sure_then_shadows_the_agent_it_named(head_net):
     from mjx_isli import baselines
     from mjx_isli.ppo.policy_prober import CommitProber, NetworkProber
 
@@ -183,12 +183,16 @@ def test_commit_prober_probes_until_its_head_is_sure_then_shadows_its_most_likel
         np.testing.assert_array_equal(a_never, a_net)
         np.testing.assert_allclose(post_never, post, rtol=1e-6)
         assert not np.asarray(c_never[2]).any() and np.asarray(c_once[2]).all()
-        # any peak passes 1e-3: from the first step it shadows the head's argmax with the tracking law
+        # any peak passes 1e-3: from the first step it shadows, with the tracking law, the agent the head
+        # named at that step, held to the episode's end however the posterior moves
         world, vel = tracker._kinematics(prev, obs[t], first[t])
-        leader = jnp.argmax(post, axis=-1).astype(jnp.int32)
+        if t == 0:
+            leader = jnp.argmax(post, axis=-1).astype(jnp.int32)
         np.testing.assert_array_equal(a_once, tracker._act(baselines.shadow_accel(world, vel, leader)))
         np.testing.assert_array_equal(c_once[1].target, leader)
         prev = prev.replace(prev_world=world)
+    later = jnp.argmax(post, axis=-1)
+    assert not np.array_equal(later, leader)  # the walk moves the argmax: holding is what was tested
     # a new episode starts uncommitted
     _, _, committed = at_once.act_with_estimate(c_once, obs[0], jnp.ones(2, bool), None, key)[0]
     assert np.asarray(committed).all()  # 1e-3 is reached again at once

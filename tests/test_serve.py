@@ -294,7 +294,7 @@ def test_a_committing_node_shadows_its_estimate_once_sure(leader_export):
         obs = np.array([(x - prober[0], y - prober[1]) for x, y in swarm[:-1]] + [prober], np.float32)
         carry, action, _ = ours.step_with_estimate(carry, obs, k == 0)
         velocity = policy.velocity_command(velocity, action, 0.1)
-        assert carry[2] and tick.stepped
+        assert ours.committed(carry) and tick.stepped
         np.testing.assert_allclose(tick.velocity, velocity, atol=1e-6)  # far from the walls, yaw 0
     assert not np.allclose(ticks["at once"][-1].velocity, ticks["policy"][-1].velocity)
 

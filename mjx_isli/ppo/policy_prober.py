@@ -86,9 +86,14 @@ class NetworkProber:
 
 class CommitProber:
     """A leader-head prober that stops probing once it is sure: the policy acts until the head's posterior
-    peak first reaches ``threshold``; from then to the episode's end the prober shadows the head's most
-    likely leader (re-chosen every step as the posterior moves) with the baselines' tracking law
-    (``baselines.shadow_accel``), the network still reading every observation.
+    peak first reaches ``threshold``; from then to the episode's end the prober shadows the agent the
+    head named at that step with the baselines' tracking law (``baselines.shadow_accel``), the network
+    still reading every observation.
+
+    Why the target is held, not re-chosen as the posterior moves: the head learned its posterior on the
+    policy's own probing, and once the prober shadows one agent the evidence is unlike anything it was
+    trained on; at N = 30 re-choosing the argmax every step found fewer leaders than holding the committed
+    target, on the same episodes (docs/PPO.md, "Committing to the head's estimate").
 
     Why: the counts rule scores where the prober spends its time, and the trained policy keeps probing
     after its own head knows the answer (docs/PPO.md, "Committing to the head's estimate"). This is the
@@ -127,8 +132,9 @@ class CommitProber:
         net, tracker, committed = carry
         net, policy_action, posterior = self.prober.act_with_estimate(net, obs, first, env_state, key)
         world, vel = self.tracker._kinematics(tracker, obs, first)
-        committed = (committed & ~first) | (jnp.max(posterior, axis=-1) >= self.threshold)
-        leader = jnp.argmax(posterior, axis=-1).astype(jnp.int32)
+        held = committed & ~first  # committed at an earlier step of this episode: its target is kept
+        committed = held | (jnp.max(posterior, axis=-1) >= self.threshold)
+        leader = jnp.where(held, tracker.target, jnp.argmax(posterior, axis=-1).astype(jnp.int32))
         shadow = self.tracker._act(self._shadow_accel(world, vel, leader))
         action = jnp.where(committed[:, None], shadow.astype(policy_action.dtype), policy_action)
         return (net, tracker.replace(prev_world=world, target=leader), committed), action, posterior
