@@ -54,8 +54,8 @@ def make_prober(env: IsliEnv, policy: str | None, checkpoint: str | None, sample
                 transfer: bool = False, temperature: float | None = None, commit: float | None = None):
     """A baseline by name, or the trained policy of a checkpoint: greedy unless ``sample`` (at temperature
     1) or a sampling ``temperature`` is given; ``transfer``: the checkpoint may come from the other
-    backend; ``commit``: a leader-head checkpoint that shadows its head's most likely leader once the
-    head is that sure (``policy_prober.CommitProber``)."""
+    backend; ``commit``: a leader-head checkpoint that shadows the agent its head names once the head
+    is that sure (``policy_prober.CommitProber``)."""
     if (policy is None) == (checkpoint is None):
         raise ValueError("give exactly one of --policy NAME or --checkpoint PATH")
     if policy is not None:

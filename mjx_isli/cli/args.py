@@ -99,7 +99,7 @@ def add_prober_args(p: argparse.ArgumentParser) -> None:
                    help="accept a checkpoint trained on the other backend (point mass <-> MJX transfer)")
     p.add_argument("--commit", type=float, metavar="P",
                    help="a checkpoint with a leader head: once the head's posterior names a leader at "
-                        "probability P or more, stop probing and shadow its most likely leader")
+                        "probability P or more, stop probing and shadow that agent to the episode's end")
 
 
 def add_distributed_args(p: argparse.ArgumentParser, split: str) -> None:

@@ -5,7 +5,7 @@
     carry, action = prober.act(carry, obs, first, env_state, key)
 
 ``CommitProber(prober, p, cfg)`` wraps a prober with a leader head: it probes with the policy until the
-head's posterior names a leader at probability p or more, then shadows the head's most likely leader.
+head's posterior names a leader at probability p or more, then shadows that agent.
 
 For export, ``prober.policy_fn`` is the one-step policy as a pure function of
 (params, carry, obs (B, N + 1, 2), first (B,)) -> (carry, env action (B, 2)), with ``prober.params``.
