@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from mjx_isli import serve  # noqa: E402
 from mjx_isli.atomic import write_json  # noqa: E402
 from mjx_isli.deploy import NumpyPolicy, array_shapes  # noqa: E402
-from mjx_isli.provenance import code_identity  # noqa: E402
+from mjx_isli.provenance import code_identity, cpu_device  # noqa: E402
 
 
 def work_per_step(meta: dict[str, Any]) -> dict[str, int]:
@@ -84,20 +84,11 @@ def main(model: str, steps: int, out_path: str) -> None:
         policy = NumpyPolicy.load(export)
     result = measure(policy, steps)
     result.update(model=model, argv=["python", "eval/bench_serve.py", *sys.argv[1:]], code=code_identity(),
-                  device={"platform": "cpu", "device_kind": _cpu_name(), "machine": platform.machine(),
-                          "cores": os.cpu_count()}, numpy=np.__version__, python=platform.python_version())
+                  device=cpu_device(), numpy=np.__version__, python=platform.python_version())
     write_json(out_path, result)
     print(f"policy step p50 {result['policy_step_ms']['p50']:.3f} ms, node tick p50 "
           f"{result['node_tick_ms']['p50']:.3f} ms; {result['macs']} multiply-adds, "
           f"{result['weight_bytes'] / 2**20:.2f} MiB of weights a step")
-
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
-    except OSError:
-        return platform.processor()
 
 
 if __name__ == "__main__":

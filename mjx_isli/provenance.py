@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import subprocess
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -162,6 +163,20 @@ def backend_label(summary: dict[str, Any]) -> str:
     wheels" for ``mjx.robot=wheels`` (``robot``, recorded since the wheels robot; older files are planar)."""
     robot = summary.get("robot")
     return f"{summary['backend']}, {robot}" if robot not in (None, "planar") else summary["backend"]
+
+
+def cpu_device() -> dict[str, Any]:
+    """The device record of a result computed on this host's CPU without JAX (the served prober on a
+    robot, its benchmark), in ``creation_record``'s form: the processor's model name where the OS gives
+    one (Linux's /proc/cpuinfo), else the machine type, and the core count beside it."""
+    name = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        pass
+    return {"platform": "cpu", "device_kind": name or platform.processor() or platform.machine() or "cpu",
+            "machine": platform.machine(), "cores": os.cpu_count(), "device_count": 1, "process_count": 1}
 
 
 def device_kind(record: dict[str, Any]) -> str:

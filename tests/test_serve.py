@@ -4,6 +4,7 @@ asserted."""
 
 import json
 import math
+import platform
 import subprocess
 import sys
 import threading
@@ -371,3 +372,14 @@ def test_the_node_publishes_the_leader_heads_posterior_over_loopback_dds(leader_
     assert got and all(len(e.data) == 2 and abs(sum(e.data) - 1) < 1e-5 for e in got)
     assert got[-1].layout.dim[0].label == "robot"
     np.testing.assert_allclose(got[-1].data, stats.last.estimate, rtol=1e-6)
+
+
+def test_the_served_probers_device_record_needs_no_jax():
+    """``provenance.cpu_device``, the device record of ``isli serve --stats-out`` and eval/bench_serve.py:
+    this CPU by name, in creation_record's form, from a process where JAX cannot be imported."""
+    code = ("import sys, json; sys.modules['jax'] = None; from mjx_isli.provenance import cpu_device; "
+            "print(json.dumps(cpu_device()))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, timeout=60, capture_output=True, text=True)
+    device = json.loads(out.stdout)
+    assert device["platform"] == "cpu" and device["device_kind"] and device["cores"] >= 1
+    assert device["device_count"] == 1 and device["machine"] == platform.machine()

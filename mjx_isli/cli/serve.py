@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import signal
 import sys
 from typing import Any
@@ -14,7 +13,7 @@ from typing import Any
 from mjx_isli import dds, serve
 from mjx_isli.atomic import write_json
 from mjx_isli.deploy import CommitPolicy, NumpyPolicy
-from mjx_isli.provenance import portable_argv
+from mjx_isli.provenance import cpu_device, portable_argv
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -87,10 +86,8 @@ def run(args: argparse.Namespace) -> int:
     summary = stats.summary(node)
     if args.stats_out:
         # what made it, as creation_record writes it, without JAX: the node runs on the robot's CPU
-        device = {"platform": "cpu", "device_kind": platform.machine() or "cpu", "device_count": 1,
-                  "process_count": 1}
         write_json(args.stats_out, dict(summary, argv=portable_argv(args.argv), code=args.code,
-                                        device=device))
+                                        device=cpu_device()))
     print(json.dumps({k: summary[k] for k in ("ticks", "policy_steps", "missed_deadlines", "rejected")}),
           file=sys.stderr)
     return 0
