@@ -726,7 +726,7 @@ class CommitPolicy:
         self.action_bins = int(policy.meta["action_bins"])
 
     def reset(self) -> tuple:
-        return self.policy.reset(), None, False
+        return self.policy.reset(), None, None
 
     @staticmethod
     def committed(carry: tuple) -> bool:

@@ -540,6 +540,7 @@ def test_commit_policy_acts_as_the_jax_commit_prober(env, relational):
         fn = jax.jit(lambda c, o, f, p=jax_prober: p.act_with_estimate(c, o, f, None, key))
         ours = CommitPolicy(policy, threshold)
         carry_j, carry_n, committed, targets = jax_prober.init_carry(1), ours.reset(), [False], [None]
+        assert not ours.committed(carry_n)  # a new carry has committed to no one
         for t, obs in enumerate(walk):
             first = t in resets
             carry_j, a_j, _ = fn(carry_j, jnp.asarray(obs.reshape(1, -1)), jnp.array([first]))
