@@ -207,12 +207,16 @@ def test_export_takes_another_scenario_swarm_size_only_for_an_attention_pooled_n
     assert json.loads(str(arrays["meta"]))["n_agents"] == 6 and NumpyPolicy(arrays).any_n
 
 
-def _pooled(env, memory: bool = True, embedding: str = "grid", mode: str = "discrete", seed: int = 4):
-    """A fresh attention-pooled small network for ``env``'s N, its params and its export."""
-    cfg = NetworkConfig(**{**POOLED, "memory": memory, "embedding": embedding})
-    network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
+def _fresh(env, fields: dict, mode: str, seed: int):
+    """A fresh small network of ``fields`` (NetworkConfig's) for ``env``'s N, its params and its export."""
+    network = make_network(NetworkConfig(**fields), env.obs_low, env.obs_high, mode, env.action_bins)
     params = init_params(network, jax.random.PRNGKey(seed), env.n_agents + 1)
     return network, params, export_arrays(network, params, env.cfg, {"checkpoint": None})
+
+
+def _pooled(env, memory: bool = True, embedding: str = "grid", mode: str = "discrete", seed: int = 4):
+    """A fresh attention-pooled small network for ``env``'s N, its params and its export."""
+    return _fresh(env, {**POOLED, "memory": memory, "embedding": embedding}, mode, seed)
 
 
 @pytest.fixture(scope="module")
@@ -444,10 +448,7 @@ def _relational(env, leader_head: bool = True, embedding: str = "grid", mode: st
                 seed: int = 5):
     """A fresh relational small network (with the leader head unless told) for ``env``'s N, its params
     and its export."""
-    cfg = NetworkConfig(**{**RELATIONAL, "leader_head": leader_head, "embedding": embedding})
-    network = make_network(cfg, env.obs_low, env.obs_high, mode, env.action_bins)
-    params = init_params(network, jax.random.PRNGKey(seed), env.n_agents + 1)
-    return network, params, export_arrays(network, params, env.cfg, {"checkpoint": None})
+    return _fresh(env, {**RELATIONAL, "leader_head": leader_head, "embedding": embedding}, mode, seed)
 
 
 @pytest.fixture(scope="module")
@@ -539,20 +540,18 @@ def test_commit_policy_acts_as_the_jax_commit_prober(env, relational):
                                   env.cfg)
         fn = jax.jit(lambda c, o, f, p=jax_prober: p.act_with_estimate(c, o, f, None, key))
         ours = CommitPolicy(policy, threshold)
-        carry_j, carry_n, committed, targets = jax_prober.init_carry(1), ours.reset(), [False], [None]
+        carry_j, carry_n, committed = jax_prober.init_carry(1), ours.reset(), []
         assert not ours.committed(carry_n)  # a new carry has committed to no one
         for t, obs in enumerate(walk):
-            first = t in resets
+            first, held = t in resets, carry_n[2]
             carry_j, a_j, _ = fn(carry_j, jnp.asarray(obs.reshape(1, -1)), jnp.array([first]))
             carry_n, a_n, _ = ours.step_with_estimate(carry_n, obs, first)
             assert np.array_equal(a_n, np.asarray(a_j)[0]) and a_n.dtype == np.int32, (threshold, t)
             assert ours.committed(carry_n) == bool(np.asarray(carry_j[2])[0])
             if ours.committed(carry_n):  # the same robot shadowed, held from the commit on
                 assert carry_n[2] == int(np.asarray(carry_j[1].target)[0])
-                assert first or not committed[-1] or carry_n[2] == targets[-1]
+                assert first or held is None or carry_n[2] == held
             committed.append(ours.committed(carry_n))
-            targets.append(carry_n[2])
-        committed = committed[1:]
         assert any(committed) == (threshold < 1.0)
         if threshold == mid:
             assert not committed[0] and committed[7] and not committed[8]  # the next episode starts afresh
