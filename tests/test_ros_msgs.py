@@ -1,6 +1,7 @@
 """``mjx_isli.deploy.ros_msgs``: each DDS type serialises byte for byte as ROS 2 (rosbags' CDR of the ROS 2
-Humble
-message) and back, and names its ROS 2 type and topic as rmw_cyclonedds does."""
+Humble message) and back, and names its ROS 2 type and topic as rmw_cyclonedds does."""
+
+import uuid
 
 import numpy as np
 import pytest
@@ -32,6 +33,14 @@ def ours_pose(x, y, qz, qw):
     return m.Pose(position=m.Point(x=x, y=y), orientation=m.Quaternion(z=qz, w=qw))
 
 
+GUID = uuid.UUID("0110970c-3803-abc6-d9e1-c9fd000001c1")  # a Cyclone participant's: prefix, entity id 0x1c1
+WRITER = uuid.UUID("0110970c-3803-abc6-d9e1-c9fd00000803")  # a writer of the same participant (kind 0x03)
+
+
+def ros_gid(guid):
+    return T["rmw_dds_common/msg/Gid"](data=np.frombuffer(guid.bytes + bytes(8), np.uint8))
+
+
 CASES = [
     ("geometry_msgs/msg/PoseStamped",
      m.PoseStamped(header=m.Header(stamp=m.Time(sec=12, nanosec=5), frame_id="world"),
@@ -58,6 +67,13 @@ CASES = [
          layout=T["std_msgs/msg/MultiArrayLayout"](
              dim=[T["std_msgs/msg/MultiArrayDimension"](label="robot", size=3, stride=3)], data_offset=0),
          data=np.array([0.25, 0.5, 0.25], np.float32))),
+    ("rmw_dds_common/msg/ParticipantEntitiesInfo",
+     m.ParticipantEntitiesInfo(gid=m.gid(GUID), node_entities_info_seq=[
+         m.NodeEntitiesInfo(node_namespace="/lab", node_name="isli_prober", reader_gid_seq=[],
+                            writer_gid_seq=[m.gid(WRITER)])]),
+     T["rmw_dds_common/msg/ParticipantEntitiesInfo"](gid=ros_gid(GUID), node_entities_info_seq=[
+         T["rmw_dds_common/msg/NodeEntitiesInfo"](node_namespace="/lab", node_name="isli_prober",
+                                                  reader_gid_seq=[], writer_gid_seq=[ros_gid(WRITER)])])),
 ]
 
 
@@ -74,3 +90,11 @@ def test_topic_names_and_stamps():
     assert m.dds_topic("/robot0/pose") == m.dds_topic("robot0/pose") == "rt/robot0/pose"
     assert m.stamp(12.000000005) == m.Time(sec=12, nanosec=5)
     assert m.seconds(m.Time(sec=3, nanosec=250_000_000)) == 3.25
+
+
+def test_a_gid_is_the_guid_then_zeros_to_humbles_24_bytes():
+    """rmw_cyclonedds' convert_guid_to_gid: the 16 GUID bytes (prefix, then the entity id) first."""
+    data = m.gid(WRITER).data
+    assert len(data) == m.GID_SIZE == 24
+    assert data[:16] == bytes.fromhex("0110970c3803abc6d9e1c9fd00000803") and data[16:] == bytes(8)
+    assert m.dds_topic("/x") != m.DISCOVERY_TOPIC == "ros_discovery_info"  # the graph topic has no rt/
