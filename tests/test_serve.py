@@ -281,6 +281,49 @@ def test_the_twist_carries_the_heading_hold_of_the_measured_yaw():
     assert level.tick(0.05).twist[2] == 0.0  # heading 0 held: no turn
 
 
+def test_the_pose_gate_steps_once_a_period_of_the_poses_clock():
+    """At 10 Hz (0.1 s): a stream at the rate steps on every set despite 40 ms of jitter; one three times
+    as fast on every third; a set whose oldest pose is not in a new period (a robot still behind, or one
+    stamped ahead of the rest) does not step; a gap is counted in periods; a stream gone back starts anew."""
+    def steps(gate, stamps):
+        return [k for k, t in enumerate(stamps) if gate.due(np.array([t, t, t]))]
+
+    jitter = [0.0, 0.04, -0.04, 0.03, -0.01, 0.04]
+    at_rate = [10.0 + 0.1 * k + j for k, j in enumerate(jitter)]
+    assert steps(serve.PoseGate(0.1), at_rate) == [0, 1, 2, 3, 4, 5]
+    assert steps(serve.PoseGate(0.1), [10.0 + k / 30 for k in range(10)]) == [0, 2, 5, 8]  # the first each
+    # period after the boundaries 10.05, 10.15, ...: 10.0, then 10.067, 10.167, 10.267
+    gate = serve.PoseGate(0.1)
+    assert not gate.due(np.array([10.0, -np.inf, 10.0]))  # a robot never seen
+    assert gate.due(np.array([10.0, 10.0, 10.0])) and gate.skipped == 0
+    assert not gate.due(np.array([10.1, 10.0, 10.1]))  # robot 1's pose of the next frame not yet in
+    assert not gate.due(np.array([10.9, 10.0, 10.0]))  # one pose stamped ahead moves nothing
+    assert gate.due(np.array([10.1, 10.1, 10.1])) and gate.skipped == 0
+    assert not gate.due(np.array([10.1, 10.1, 10.1]))  # the same set twice
+    assert gate.due(np.array([10.4, 10.4, 10.4])) and gate.skipped == 2  # 10.2 and 10.3 never came
+    assert gate.due(np.array([3.0, 3.0, 3.0])) and gate.skipped == 0  # the stream restarted: a new grid
+    assert not gate.due(np.array([3.04, 3.04, 3.04])) and gate.due(np.array([3.1, 3.1, 3.1]))
+
+
+def test_a_hold_repeats_the_last_command_without_stepping_until_the_poses_are_stale():
+    policy = FakePolicy()
+    node = serve.ProberNode(policy, 2, serve.ServeConfig(rate_hz=10.0), log=lambda line: None)
+    assert node.hold(0.0).status == "no pose yet from robots [0, 1, 2]"
+    feed(node, 0.0, SWARM)
+    assert node.hold(0.01).twist == (0.0, 0.0, 0.0) and node.status == "no step"  # nothing to hold yet
+    stepped = node.tick(0.02)
+    held = node.hold(0.12)
+    assert stepped.stepped and not held.stepped and len(policy.calls) == 1
+    assert held.twist == stepped.twist != (0.0, 0.0, 0.0) and held.status == "ok"
+    np.testing.assert_array_equal(held.velocity, node.velocity)  # the integral unchanged
+    stale = node.hold(0.6)  # 0.6 s after the poses: past stale_after (0.5 s)
+    assert stale.twist == (0.0, 0.0, 0.0) and stale.status.startswith("stale poses")
+    assert not node.velocity.any() and len(policy.calls) == 1
+    feed(node, 0.7, SWARM)  # fresh again: nothing held from before the zero command
+    assert node.hold(0.71).status == "poses fresh, no policy step since the command was zero"
+    assert node.tick(0.72).stepped and node.hold(0.8).status == "ok"
+
+
 def test_swarm_size_and_rate_checks():
     with pytest.raises(ValueError, match="N=2 only"):
         serve.ProberNode(FakePolicy(2), 3)
@@ -358,7 +401,10 @@ def test_the_serve_path_imports_no_jax(tiny_export):
 
 @pytest.mark.parametrize("argv, message", [
     (["--n", "3"], "--n=3: the export"), (["--rate", "0"], "--rate=0.0 is invalid"),
-    (["--domain", "300"], "--domain=300 is invalid"), (["--steps", "0"], "--steps=0 is invalid")])
+    (["--domain", "300"], "--domain=300 is invalid"), (["--steps", "0"], "--steps=0 is invalid"),
+    (["--tick", "timers"], "--tick 'timers' is invalid"), (["--node-name", "9lives"], "--node-name '9lives'"),
+    (["--node-name", "a-b"], "--node-name 'a-b' is invalid"), (["--namespace", "lab"], "--namespace 'lab'"),
+    (["--namespace", "/lab/"], "--namespace '/lab/' is invalid")])
 def test_isli_serve_refuses_bad_flags_in_one_line(tiny_export, capsys, argv, message):
     assert main(["serve", "--export", tiny_export, "--loopback", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -507,13 +553,15 @@ def test_isli_serve_refuses_a_file_that_is_no_export(tmp_path, capsys):
     assert "is not an isli policy export" in capsys.readouterr().err
 
 
-def test_the_node_serves_over_loopback_dds(tiny_export):
-    """Poses per robot in, Twist, TwistStamped and belief out, on loopback DDS (domain 91): 20 policy steps
-    at 20 Hz with the clock 4 times faster, bounded by a 60 s join."""
+@pytest.mark.parametrize("tick", serve.TICK_MODES)
+def test_the_node_serves_over_loopback_dds(tiny_export, tick):
+    """Poses per robot in, Twist, TwistStamped and belief out, on loopback DDS (domain 91), ticked by the
+    poses or by the timer: 20 policy steps at 20 Hz with the clock 4 times faster, bounded by a 60 s
+    join."""
     from mjx_isli.deploy import ros_msgs as m
 
     policy = NumpyPolicy.load(tiny_export)
-    node = serve.ProberNode(policy, 2, serve.ServeConfig(rate_hz=20.0), log=lambda line: None)
+    node = serve.ProberNode(policy, 2, serve.ServeConfig(rate_hz=20.0, tick=tick), log=lambda line: None)
     dp = dds.participant(91, dds.LOOPBACK)
     writers = [dds.writer(dp, dds.POSE_TOPIC.format(i=i), m.PoseStamped) for i in range(3)]
     twists = dds.reader(dp, dds.CMD_TOPIC, m.Twist)
@@ -540,8 +588,56 @@ def test_the_node_serves_over_loopback_dds(tiny_export):
     assert stamps == sorted(stamps) and max(stamps) > 0
     assert last is not None and last.layout.dim[0].label == "robot" and len(last.data) == 2
     assert last.data[0] > last.data[1]  # only robot 0 was ever within R
-    assert json.dumps(stats.summary(node))  # the measurements serialise
-    assert stats.summary(node)["estimate"] is None  # this export has no leader head
+    summary = stats.summary(node)
+    assert json.dumps(summary) and summary["tick"] == tick  # the measurements serialise
+    assert summary["estimate"] is None  # this export has no leader head
+    assert len(stats.pose_age_s) == 20 and summary["pose_age_ms"]["p50"] >= 0  # one a policy step
+
+
+def test_a_pose_driven_node_holds_then_stops_when_the_poses_stop():
+    """Pose ticks on loopback DDS (domain 90), 20 Hz with the clock 4 times faster, the fake policy
+    accelerating along x: five PoseArrays, then none for 0.3 s of wall time (1.2 s of the node's, past
+    stale_after), then one stamped five periods later: between, the node holds its command, then commands
+    zero; the gap counts as five missed deadlines. Bounded by a 60 s join."""
+    from mjx_isli.deploy import ros_msgs as m
+
+    node = serve.ProberNode(FakePolicy(), 2, serve.ServeConfig(rate_hz=20.0, tick="pose"),
+                            log=lambda line: None)
+    dp = dds.participant(90, dds.LOOPBACK)
+    writer = dds.writer(dp, "/swarm", m.PoseArray)
+    twists = dds.reader(dp, dds.CMD_STAMPED_TOPIC, m.TwistStamped)
+    stats = dds.ServeStats()
+    worker = threading.Thread(target=dds.serve, args=(node, dp, dds.Topics(pose_array="/swarm"), stats, 4.0,
+                                                      6), daemon=True)
+    worker.start()
+    poses = [m.Pose(position=m.Point(x=x, y=y)) for x, y in SWARM]
+
+    def send(k):
+        writer.write(m.PoseArray(header=m.Header(stamp=m.stamp(1.0 + 0.05 * k)), poses=poses))
+
+    give_up = time.monotonic() + 60.0
+    while not dds.take(twists) and time.monotonic() < give_up:  # the node is up: zero commands come
+        time.sleep(0.01)
+    time.sleep(0.2)  # wall s: its reader matches this writer
+    for k in range(5):
+        send(k)
+        time.sleep(0.0125)
+    while stats.policy_steps < 5 and time.monotonic() < give_up:
+        time.sleep(0.01)
+    dds.take(twists)
+    between, pause = [], time.monotonic() + 0.3
+    while time.monotonic() < pause:  # often: the reader keeps the last 10 only
+        between += dds.take(twists)
+        time.sleep(0.01)
+    send(10)
+    worker.join(max(0.0, give_up - time.monotonic()))
+    assert not worker.is_alive() and stats.policy_steps == 6
+    assert stats.missed_deadlines == 5  # the stamps 1.25 .. 1.45 s never came
+    commands = [(t.twist.linear.x, t.twist.linear.y, m.seconds(t.header.stamp)) for t in between]
+    assert len(commands) >= 10 and all(stamp == pytest.approx(1.2) for _, _, stamp in commands)
+    assert commands[0][:2] == pytest.approx((5 * A * 0.05, 0.0))  # held: five steps' integral
+    assert commands[-1][:2] == (0.0, 0.0)  # then stopped
+    assert stats.ticks >= stats.policy_steps + len(commands) and len(stats.late_s) >= len(commands)
 
 
 def _hostile_poses(rng: np.random.Generator, now: float):

@@ -54,23 +54,23 @@ def check_flags(args: argparse.Namespace) -> None:
             raise ValueError(f"{flag}={value} is invalid: must be a finite number {bound}")
 
 
-def check_out(path: str | None, kind: str) -> None:
-    """ValueError, before any work, where ``--out`` ``path`` cannot take what a command writes:
+def check_out(path: str | None, kind: str, flag: str = "--out") -> None:
+    """ValueError, before any work, where ``flag``'s ``path`` cannot take what a command writes:
     ``kind`` "folder" (it must not be a file) or "file" (it must not be a folder); and the nearest folder
     that exists on its way must be writable."""
     if path is None:
         return
     if kind == "folder" and os.path.exists(path) and not os.path.isdir(path):
-        raise ValueError(f"--out {path!r} is a file, not a folder")
+        raise ValueError(f"{flag} {path!r} is a file, not a folder")
     if kind == "file" and os.path.isdir(path):
-        raise ValueError(f"--out {path!r} is a folder, not a file")
+        raise ValueError(f"{flag} {path!r} is a folder, not a file")
     parent = os.path.abspath(path if kind == "folder" else os.path.dirname(os.path.abspath(path)))
     while not os.path.exists(parent):
         parent = os.path.dirname(parent)
     if not os.path.isdir(parent):
-        raise ValueError(f"--out {path!r} cannot be created: {parent!r} is a file")
+        raise ValueError(f"{flag} {path!r} cannot be created: {parent!r} is a file")
     if not os.access(parent, os.W_OK):
-        raise ValueError(f"--out {path!r} cannot be written: {parent!r} is not writable")
+        raise ValueError(f"{flag} {path!r} cannot be written: {parent!r} is not writable")
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:

@@ -13,6 +13,7 @@ import signal
 import sys
 from typing import Any
 
+from mjx_isli.cli.args import check_out
 from mjx_isli.deploy import dds, serve
 from mjx_isli.deploy.numpy_policy import CommitPolicy, NumpyPolicy
 from mjx_isli.records.atomic import write_json
@@ -26,6 +27,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=None, help="swarm size N (default: the export's)")
     p.add_argument("--rate", type=float, default=serve.RATE_HZ,
                    help="command rate, Hz (default: %(default)s)")
+    p.add_argument("--tick", default=serve.TICK, metavar="{" + ",".join(serve.TICK_MODES) + "}",
+                   help="what starts a policy step: pose, a set of poses stamped in a new period (once a "
+                        "period of the poses' clock; the command follows its poses by the step), or timer, "
+                        "a wall-clock timer at --rate whatever the poses do (default: %(default)s)")
+    p.add_argument("--node-name", default=dds.NODE_NAME,
+                   help="the node's name in the ROS 2 graph, ros2 node list (default: %(default)s)")
+    p.add_argument("--namespace", default=dds.NAMESPACE,
+                   help="the node's namespace in the ROS 2 graph; the topics stay as given "
+                        "(default: %(default)s)")
     p.add_argument("--commit", type=float, default=None, metavar="P",
                    help="an export with a leader head: once its posterior names a leader at probability P "
                         "or more, stop probing and shadow that robot (isli eval --commit's rule)")
@@ -99,22 +109,6 @@ def network_from_args(args: argparse.Namespace) -> dds.Network:
     return dds.Network(base.interface, base.peers, args.security)
 
 
-def check_stats_out(path: str | None) -> None:
-    """ValueError, before the node starts, where --stats-out cannot be written at its end: a folder there,
-    or a nearest existing parent that is a file or not writable."""
-    if path is None:
-        return
-    if os.path.isdir(path):
-        raise ValueError(f"--stats-out {path!r} is a folder, not a file")
-    parent = os.path.dirname(os.path.abspath(path))
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        raise ValueError(f"--stats-out {path!r} cannot be created: {parent!r} is a file")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"--stats-out {path!r} cannot be written: {parent!r} is not writable")
-
-
 def run(args: argparse.Namespace) -> int:
     for name in ("rate", "stale_after", "time_scale", "max_clock_ahead"):
         value = getattr(args, name)
@@ -125,24 +119,27 @@ def run(args: argparse.Namespace) -> int:
     domain = domain_id(args.domain)
     network = network_from_args(args)
     dds.check_network(network)
-    check_stats_out(args.stats_out)
+    serve.check_tick(args.tick)
+    dds.check_node_name(args.node_name, args.namespace)
+    check_out(args.stats_out, "file", "--stats-out")  # before the node starts: it is written at its end
     policy = NumpyPolicy.load(args.export)
     if args.commit is not None:  # velocities over the node's own period, the rate it sees the poses at
         policy = CommitPolicy(policy, args.commit, dt=1.0 / args.rate)
     n = policy.n_agents if args.n is None else args.n
     cfg = serve.ServeConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
-                            max_clock_ahead_s=args.max_clock_ahead)
+                            max_clock_ahead_s=args.max_clock_ahead, tick=args.tick)
     node = serve.ProberNode(policy, n, cfg)
     topics = dds.Topics(pose_array=args.pose_array, pose=args.pose_topic, cmd=args.cmd_topic,
                         cmd_stamped=args.cmd_stamped_topic, belief=args.belief_topic,
-                        estimate=args.estimate_topic)
+                        estimate=args.estimate_topic, node_name=args.node_name, namespace=args.namespace)
     if args.pose_array is None:
         topics.pose_topics(n)
     serve.check_rate(serve.step_times(policy, n), args.rate, args.time_scale)
     dp = dds.participant(domain, network)
-    print(f"serving {args.export} (N={n}) at {args.rate} Hz on domain {domain} ({network.describe()}): "
-          f"poses from {args.pose_array or args.pose_topic}, commands on {args.cmd_topic}", file=sys.stderr,
-          flush=True)
+    node_path = args.namespace.rstrip("/") + "/" + args.node_name
+    print(f"serving {args.export} (N={n}) as node {node_path} at {args.rate} Hz, ticked by {args.tick}, "
+          f"on domain {domain} ({network.describe()}): poses from {args.pose_array or args.pose_topic}, "
+          f"commands on {args.cmd_topic}", file=sys.stderr, flush=True)
     stats = dds.ServeStats()
     signal.signal(signal.SIGTERM, _stop)
     try:

@@ -23,6 +23,10 @@ NumPy only (it runs on the robot): the policy is an export's ``numpy_policy.Nump
     estimate    an export with a leader head (network.leader_head): its P(leader = i | poses so far),
                 the posterior that ``isli eval --commit`` and ``isli calibrate`` read
 
+What starts a tick is the transport's (dds.py, as ``ServeConfig.tick`` says): a wall-clock timer, or the
+poses themselves, once a period of their own clock (``PoseGate``); a period in which no fresh set of poses
+came is then a ``hold``: the guard, else the last command again, the policy not stepped.
+
 Bad input never raises inside the loop. A pose is dropped where it
 
     is non-finite or has no valid quaternion                                        "nan <robot>"
@@ -67,6 +71,8 @@ MAX_CLOCK_AHEAD_S = 1.0  # s, how far a stamp may be ahead of this host's clock;
 RATE_BUDGET = 0.5  # share of the period the policy step may take (p90), the rest is the transport's; chosen
 # here
 RATE_PROBE_STEPS = 20  # policy steps timed before the loop starts (check_rate)
+TICK_MODES = ("pose", "timer")  # what starts a tick (dds.py's module docstring says how each runs)
+TICK = "pose"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +86,7 @@ class ServeConfig:
     max_clock_ahead_s: float = MAX_CLOCK_AHEAD_S
     heading_gain: float = WheelsConfig.heading_gain  # 1/s, the simulated robots' yaw hold (heading_hold)
     max_turn_rate: float = WheelsConfig.max_turn_rate  # rad/s, its clip
+    tick: str = TICK  # what starts a tick, one of TICK_MODES (the transport's loop reads it)
 
     @property
     def period(self) -> float:
@@ -160,6 +167,50 @@ def check_rate(step_s: np.ndarray, rate_hz: float, time_scale: float = 1.0) -> N
                          f"the {1e3 / (rate_hz * time_scale):.1f} ms period")
 
 
+class PoseGate:
+    """When a pose-driven loop steps the policy: on the first complete set of poses stamped in a new period
+    of a grid of ``period`` s laid on the poses' own clock (their stamps), so that it steps once a period
+    whatever the pose rate, on the pose that arrives, and the period it integrates over (1 / rate) is the
+    time between the fixes it acts on.
+
+    A set's stamp is its oldest pose's (``stamps.min()``): with one topic per robot the set is complete when
+    the last robot of a frame arrives, and a pose stamped ahead of its stream (which the node's clock bound
+    let through) moves nothing. The grid is laid at the first set, half a period before its stamp, so that a
+    stream at the rate lies mid-period and its stamps may jitter by up to half a period either way; from a
+    faster stream the first set after each boundary is taken (every k-th of a stream k times the rate). A set
+    stamped more than a period before the one last taken (a robot resynchronised, the stream restarted)
+    lays the grid anew on itself. ``skipped``: the periods of the grid that passed with no set before the
+    one taken (0 at a new grid)."""
+
+    def __init__(self, period: float):
+        self.period = period  # s, of the poses' clock
+        self.next: float | None = None  # s, the start of the first period not yet stepped in
+        self.taken = -math.inf  # s, the stamp of the set last taken
+        self.skipped = 0
+
+    def due(self, stamps: np.ndarray) -> bool:
+        """Whether the held poses' stamps ``stamps`` (N + 1,) s (-inf: never seen) are a set to step on;
+        True moves the grid past it."""
+        oldest = float(np.min(stamps))
+        if not math.isfinite(oldest):
+            return False
+        if self.next is None or oldest < self.taken - self.period:
+            self.next, self.skipped = oldest - self.period / 2, 0
+        elif oldest < self.next or oldest <= self.taken:
+            return False
+        else:
+            self.skipped = math.floor((oldest - self.next) / self.period)
+        self.taken = oldest
+        self.next += (self.skipped + 1) * self.period
+        return True
+
+
+def check_tick(tick: str) -> None:
+    """ValueError naming --tick where ``tick`` is none of TICK_MODES."""
+    if tick not in TICK_MODES:
+        raise ValueError(f"--tick {tick!r} is invalid: one of {', '.join(TICK_MODES)}")
+
+
 def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -189,7 +240,9 @@ class ProberNode:
         self.resynced: Counter[int] = Counter()  # robot -> poses taken out of order after it went stale
         self.faults: Counter[str] = Counter()  # policy steps that raised or gave a non-finite command
         self.status = "waiting"  # "ok", or why the command is zero: "waiting [robots]", "stale [robots]",
-        # "fault"
+        # "fault", "no step"
+        self.held: Tick | None = None  # the last policy step's command, which ``hold`` gives again (None
+        # once a command was zero)
 
     def _reject(self, kind: str, line: str) -> None:
         if not self.rejected[kind]:
@@ -251,6 +304,7 @@ class ProberNode:
             self.log(f"command zero: {status}")
         self.status = kind
         self.velocity = np.zeros(2, np.float32)
+        self.held = None
         newest = float(self.stamp.max())
         return Tick(twist=(0.0, 0.0, 0.0), duties=np.zeros(4), velocity=self.velocity.copy(),
                     belief=_belief(self.counts), counts=self.counts.copy(),
@@ -265,8 +319,8 @@ class ProberNode:
         self.faults[why.split(":")[0]] += 1
         return self._zero("fault", f"policy fault ({why}); counted, the node goes on")
 
-    def tick(self, now: float) -> Tick:
-        """One control period at time ``now`` (s, the clock of ``received``)."""
+    def _guard(self, now: float) -> Tick | None:
+        """The zero command of a robot never seen or gone stale at ``now``; None where every pose is fresh."""
         missing = np.flatnonzero(~np.isfinite(self.received))
         if missing.size:
             return self._zero(f"waiting {missing.tolist()}", f"no pose yet from robots {missing.tolist()}")
@@ -276,6 +330,24 @@ class ProberNode:
             return self._zero(f"stale {stale.tolist()}",
                               f"stale poses: robots {stale.tolist()}, newest {age.min():.2f} s, oldest "
                               f"{age.max():.2f} s old (limit {self.cfg.stale_after_s} s)")
+        return None
+
+    def hold(self, now: float) -> Tick:
+        """A period without a fresh set of poses (the pose-driven loop's, ``PoseGate``) at time ``now``:
+        ``tick``'s guard, else the last command again, the policy not stepped and the velocity integral
+        unchanged (the robot goes on as commanded, as it would on a missed message)."""
+        zero = self._guard(now)
+        if zero is not None:
+            return zero
+        if self.held is None:  # fresh poses, but the command has been zero since the last step, or before it
+            return self._zero("no step", "poses fresh, no policy step since the command was zero")
+        return dataclasses.replace(self.held, stepped=False)
+
+    def tick(self, now: float) -> Tick:
+        """One control period at time ``now`` (s, the clock of ``received``)."""
+        zero = self._guard(now)
+        if zero is not None:
+            return zero
         pos = self.pose[:, :2].astype(np.float32)
         obs = np.concatenate([pos[:-1] - pos[-1], pos[-1:]], axis=0)
         period = self.cfg.period
@@ -304,6 +376,8 @@ class ProberNode:
         duty = mecanum.duties(mecanum.rim_speeds(u, w, omega), self.cfg.max_wheel_speed)
         dist = np.linalg.norm(pos[:-1] - pos[-1], axis=-1)
         self.counts += dist <= self.cfg.interaction_radius
-        return Tick(twist=(u, w, omega), duties=np.asarray(duty, np.float64), velocity=self.velocity.copy(),
-                    belief=_belief(self.counts), counts=self.counts.copy(), stamp=float(self.stamp.max()),
-                    status="ok", stepped=True, estimate=self._estimate())
+        self.held = Tick(twist=(u, w, omega), duties=np.asarray(duty, np.float64),
+                         velocity=self.velocity.copy(), belief=_belief(self.counts),
+                         counts=self.counts.copy(), stamp=float(self.stamp.max()), status="ok", stepped=True,
+                         estimate=self._estimate())
+        return self.held
