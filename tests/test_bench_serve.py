@@ -1,5 +1,6 @@
-"""scripts/experiments/bench_serve.py: the policy's work per step counted from the file layout, and a short
-measurement's fields. No timing is asserted."""
+"""scripts/experiments/bench_serve.py: the policy's work per step counted from the file layout, and short
+measurements' fields: the node's, and the served latency over loopback DDS (domain 88). No timing is
+asserted."""
 
 import numpy as np
 
@@ -24,3 +25,18 @@ def test_a_short_measurement_reports_percentiles(repo_script):
     assert ticks.shape == (5,) and np.all(ticks > 0)
     ms = bench.ms(np.array([0.001, 0.002, 0.003]))
     assert ms["p50"] == 2.0 and ms["max"] == 3.0
+
+
+def test_a_short_served_measurement_answers_every_stamp_once(repo_script, tmp_path):
+    """A tiny export served by ``isli serve --tick pose`` at 20 Hz from a stream three times as fast: ten
+    commands timed after the warm-up, each answering its own poses; bounded by the script's own limits
+    (60 s to start, 10 stream periods a command)."""
+    from test_serve import TINY_NETWORK, _tiny_export
+
+    bench = repo_script("scripts/experiments/bench_serve.py")
+    export = _tiny_export(tmp_path, TINY_NETWORK)
+    row = bench.served_latency(export, 2, "pose", 20.0, 3, 10, domain=88)
+    assert (row["tick"], row["pose_rate_hz"], row["commands"]) == ("pose", 60.0, 10)
+    assert set(row["latency_ms"]) == {"p50", "p90", "p99", "max"}
+    assert row["node"]["policy_steps"] >= bench.SERVED_WARMUP + 10  # one step a command at least
+    assert set(row["node"]["pose_age_ms"]) == {"p50", "p90", "p99", "max"}
