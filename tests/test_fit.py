@@ -49,8 +49,8 @@ def test_bad_logs_are_refused_naming_the_file_and_the_fault(tmp_path):
                                                 commands=log["commands"]),
         "non-finite values in positions": dict(t=log["t"], positions=log["positions"] * np.nan,
                                                commands=log["commands"]),
-        "at least 3 steps of 2 robots": dict(t=log["t"][:2], positions=log["positions"][:2],
-                                             commands=log["commands"][:2]),
+        "at least 3 steps of 1 robot": dict(t=log["t"][:2], positions=log["positions"][:2],
+                                            commands=log["commands"][:2]),
     }
     for message, arrays in cases.items():
         with pytest.raises(ValueError, match=f"log .*bad.npz: .*{message}"):
@@ -230,7 +230,131 @@ def test_a_rosbag2_log_reads_back_at_the_control_step(tmp_path):
     np.testing.assert_allclose(log["t"], np.arange(21) * DT, atol=1e-9)
     np.testing.assert_allclose(log["positions"], positions[::5], atol=1e-9)
     np.testing.assert_allclose(log["commands"], per_step, atol=1e-12)
-    other = str(tmp_path / "other")
-    rosbag.write_bag(other, t, positions, commands, command_topic="/robot{i}/cmd_vel")
-    with pytest.raises(ValueError, match=r"robots \[0, 1\] have poses .* but robots \[\] have commands"):
-        sysid.read_log(other, DT)
+    np.testing.assert_array_equal(log["robots"], [0, 1])
+    assert not len(log["uncommanded"]) and sysid.uncommanded_note(bag, log) is None
+
+
+def test_robots_without_commands_are_left_out_of_a_bag_log_saying_so(tmp_path):
+    """Commands for robot 1 of 3 only (as a hil bag holds the prober's alone): robots 0 and 2 are not
+    fitted, and the note names them."""
+    from mjx_isli.records import rosbag
+
+    t = np.arange(6) * DT
+    positions = np.random.default_rng(0).uniform(-1, 1, (6, 3, 2))
+    commands = np.random.default_rng(1).normal(size=(6, 3, 2))
+    bag = str(tmp_path / "run")
+    rosbag.write_bag(bag, t, positions, commands, command_topic="/robot1/cmd_accel", command_robot=1)
+    log = sysid.read_log(bag, DT)
+    np.testing.assert_array_equal(log["robots"], [1])
+    np.testing.assert_allclose(log["positions"], positions[:, 1:2], atol=1e-9)
+    np.testing.assert_allclose(log["commands"], commands[:, 1:2], atol=1e-9)
+    assert sysid.uncommanded_note(bag, log) == (
+        f"log {bag}: fitting robot(s) [1] only; robot(s) 0, 2 have no commands in it (in an isli hil bag, "
+        "the swarm ran its own controller)")
+
+
+def test_velocity_commands_become_the_accelerations_that_integrate_to_them():
+    """The zero-order-hold integral from rest of accel_of_velocity's accelerations is the velocities."""
+    velocity = np.random.default_rng(0).normal(size=(20, 2, 2))
+    accel = sysid.accel_of_velocity(velocity, DT)
+    np.testing.assert_allclose(np.cumsum(accel, axis=0) * DT, velocity, atol=1e-12)
+    np.testing.assert_allclose(accel[0], velocity[0] / DT)
+
+
+HIL_BAG = "results/hil/2026-12-22-71fc495/bag"  # isli hil, 6 agents and the prober, pose row 6
+
+
+def test_a_hil_bag_is_the_prober_alone_its_twists_as_accelerations():
+    """Without flags: the prober (row 6) only, at rest at the start, its accelerations integrating to the
+    Twists the bag holds (records.rosbag.read_bag's world-frame velocities)."""
+    from mjx_isli.records import rosbag
+
+    log = sysid.read_log(HIL_BAG, DT, default_config().arena)
+    raw = rosbag.read_bag(HIL_BAG, DT)
+    np.testing.assert_array_equal(log["robots"], [6])
+    np.testing.assert_array_equal(log["uncommanded"], np.arange(6))
+    np.testing.assert_allclose(log["positions"], raw["positions"][:, 6:])
+    np.testing.assert_allclose(np.cumsum(log["commands"], axis=0) * DT, raw["commands"][:, 6:], atol=1e-9)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--pose-topic", "/mocap/nothing"], "--pose-topic '/mocap/nothing': no such topic"),
+    (["--command-topic", "/leader_belief"], "--command-topic '/leader_belief': topic /leader_belief "
+                                            "carries std_msgs/msg/Float32MultiArray"),
+    (["--command-robot", "7"], "--command-robot 7: no such robot; the poses hold robots 0 .. 6"),
+])
+def test_bad_bag_flags_are_one_line_naming_the_flag_and_exit_2(argv, message, capsys):
+    assert main(["fit", "--log", HIL_BAG, "--params", "latency", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"isli fit: error: {message}"), err
+
+
+def test_bag_flags_on_a_file_log_are_refused_naming_the_flag(tmp_path, capsys):
+    log = str(tmp_path / "run.npz")
+    sysid.write_log(log, *_log().values())
+    assert main(["fit", "--log", log, "--params", "mass", "--command-robot", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"isli fit: error: --command-robot: only for a rosbag2 log, and {log} is no folder"]
+
+
+@pytest.mark.slow
+def test_isli_fit_runs_on_the_committed_hil_bag(tmp_path, capsys):
+    """The bag isli hil wrote, without flags, one cheap parameter: a finite result for the prober alone."""
+    out = str(tmp_path / "fit.json")
+    assert main(["fit", "--log", HIL_BAG, "--params", "latency", "--popsize", "2", "--maxiter", "1",
+                 "--out", out]) == 0
+    result = json.loads(open(out).read())
+    assert result["robots"] == 1 and result["log_robots"] == [6] and result["log"] == "bag"
+    assert result["steps"] == 1024 and 0 <= result["fitted"]["latency"] <= sysid.MAX_FIT_LATENCY
+    assert np.isfinite(result["rms_error_m"]) and np.isfinite(result["rms_error_at_nominal_m"])
+    assert "fitting robot(s) [6] only" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_twist_commands_replay_a_velocity_commanded_robot_better_than_measured_velocities(tmp_path):
+    """The measurement behind accel_of_velocity (docs/LOOP.md). A planar robot driven as isli hil drives
+    its prober, a = clip((v_cmd - v) / ctrl_dt, +-prober.max_accel) on its true velocity v, by velocity
+    commands as isli serve makes them (the integral of accelerations within max_accel, a fifth of them
+    lost, so the robot holds the one before); logged as a PoseArray and a Twist, read back with
+    read_log and replayed at the same parameters: within 2 mm rms (measured 0.87 mm), where the
+    finite-difference conversion, clip((v_cmd - v_meas) / ctrl_dt, +-max_accel), is over 20 mm off
+    (measured 61 mm) without any noise on the fixes."""
+    import jax
+
+    from mjx_isli.records import rosbag
+
+    cfg = default_config()
+    dt, amax, steps = cfg.episode.ctrl_dt, cfg.prober.max_accel, 160
+    sim = sysid.Simulator(cfg, 1, steps)
+    backend, params = sim.backend, sim.params({})
+    accel, v_cmd, v = sysid.excitation(1, steps, amax, seed=3, hold_steps=20), np.zeros((steps, 1, 2)), 0.0
+    for k in range(steps):  # the served node's integral, its speed clipped (NumpyPolicy.velocity_command)
+        v = v + accel[k] * dt
+        v_cmd[k] = v * min(1.0, cfg.prober.max_speed / max(float(np.linalg.norm(v)), 1e-12))
+        v = v_cmd[k]
+    lost = np.random.default_rng(5).random(steps - 1) < 0.2  # for steps 1 .. steps - 1
+    for k in np.flatnonzero(lost) + 1:
+        v_cmd[k] = v_cmd[k - 1]
+    pos0 = jnp.zeros((1, 2), jnp.float32)
+
+    def body(phys, v):
+        a = jnp.clip((v - backend.velocities(phys)[:1]) / dt, -amax, amax)
+        phys = backend.step(phys, jnp.pad(a, ((0, 2), (0, 0))), params)
+        return phys, backend.positions(phys)[:1]
+
+    start = backend.init(jnp.concatenate([pos0, sim.parked]), params, jax.random.PRNGKey(0))
+    _, track = jax.jit(lambda p: jax.lax.scan(body, p, jnp.asarray(v_cmd[:-1], jnp.float32)))(start)
+    track = np.concatenate([np.zeros((1, 1, 2)), np.asarray(track, np.float64)])
+    bag = str(tmp_path / "run")
+    rosbag.write_bag(bag, np.arange(steps) * dt, track, v_cmd, "/mocap/poses", "/cmd_vel", rosbag.TWIST_TYPE)
+    log = sysid.read_log(bag, dt)
+    measured = np.concatenate([np.zeros((1, 1, 2)), np.diff(track, axis=0) / dt])
+    replay = jax.jit(sim.run)
+
+    def rms(commands: np.ndarray) -> float:
+        out = replay(pos0, jnp.asarray(commands, jnp.float32), {}, jnp.int32(0))
+        return float(np.sqrt(np.mean(np.sum((np.asarray(out, np.float64) - track) ** 2, -1))))
+
+    setpoint, finite_difference = rms(log["commands"]), rms(np.clip((v_cmd - measured) / dt, -amax, amax))
+    print(f"rms: setpoint {setpoint * 1000:.2f} mm, finite differences {finite_difference * 1000:.2f} mm")
+    assert setpoint < 0.002 and finite_difference > 0.02

@@ -16,8 +16,19 @@ from mjx_isli.records.atomic import write_json
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser("fit", help="system identification: MJX robot parameters fitted to a log",
                               description=sysid.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--log", required=True, help="the logged run: .npz (t, positions, commands) or .csv "
-                                                f"({','.join(sysid.CSV_COLUMNS)})")
+    p.add_argument("--log", required=True, help="the logged run: .npz (t, positions, commands), .csv "
+                                                f"({','.join(sysid.CSV_COLUMNS)}) or a rosbag2 folder")
+    p.add_argument("--pose-topic", metavar="TOPIC",
+                   help="a rosbag2 log's poses: a PoseArray topic (pose i = robot i) or a pattern with {i} "
+                        "of PoseStamped topics (default: the bag's one PoseArray topic, else /robot{i}/pose)")
+    p.add_argument("--command-topic", metavar="TOPIC",
+                   help="a rosbag2 log's commands, AccelStamped (world frame) or Twist / TwistStamped "
+                        "(body frame): a pattern with {i}, or one topic for one robot (--command-robot) "
+                        "(default: /robot{i}/cmd_accel, else the bag's one topic of those types, as isli "
+                        "hil's /cmd_vel)")
+    p.add_argument("--command-robot", type=int, metavar="N",
+                   help="the pose row that a single --command-topic commands (default: the last, the "
+                        "prober, as isli hil records it); robots without commands are not fitted")
     p.add_argument("--params", required=True, metavar="A,B,...",
                    help=f"the parameters to fit: {', '.join(sysid.PARAMETERS)} (wheels robot only: "
                         f"{', '.join(sysid.WHEELS_ONLY)})")
@@ -59,10 +70,15 @@ def run(args: argparse.Namespace) -> int:
     names = sysid.check_names([n.strip() for n in args.params.split(",") if n.strip()], cfg.mjx.robot)
     bounds = parse_bounds(args.bounds)
     check_out(args.out, "file")
-    log = sysid.read_log(args.log, cfg.episode.ctrl_dt, cfg.arena)  # before anything compiles
-    result = sysid.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter)  # finite, or refused
-    result.update(log=os.path.basename(args.log), overrides=list(args.set or []), **creation_record(args))
+    log = sysid.read_log(args.log, cfg.episode.ctrl_dt, cfg.arena, args.pose_topic, args.command_topic,
+                         args.command_robot)  # before anything compiles
     text = sys.stderr if args.json else sys.stdout  # with --json, stdout carries the JSON alone
+    note = sysid.uncommanded_note(args.log, log)
+    if note:
+        print(note, file=text)
+    result = sysid.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter)  # finite, or refused
+    result.update(log=os.path.basename(os.path.normpath(args.log)), log_robots=log["robots"].tolist(),
+                  overrides=list(args.set or []), **creation_record(args))
     print(sysid.format_result(result), file=text)
     if args.out:
         try:

@@ -21,8 +21,15 @@ the commands never reach), which is how the fit says what the log cannot tell.
 
 Log files: NPZ with arrays ``t`` (T,), ``positions`` (T, R, 2) and ``commands`` (T, R, 2); or CSV with
 the header ``t,robot,x,y,ax,ay`` and one row per time and robot (``write_log`` writes both forms); or a
-rosbag2 folder of PoseStamped and AccelStamped topics per robot, resampled to the control step
-(mjx_isli/records/rosbag.py). Positions are metres in the arena's frame (origin at its centre): given the
+rosbag2 folder, resampled to the control step (mjx_isli/records/rosbag.py, which reads each topic's type
+from the bag): poses from one PoseArray (``isli hil``'s /mocap/poses) or PoseStamped topics per robot,
+commands from AccelStamped (world-frame accelerations) or Twist / TwistStamped (body-frame velocities,
+turned to the world frame by the logged yaw), per robot or, on one topic such as ``isli hil``'s
+/cmd_vel, for one robot (``--command-robot``, default the last pose row: the prober). A velocity command
+becomes the acceleration whose zero-order-hold integral from rest it is, (v_k - v_{k-1}) / ctrl_dt
+(``accel_of_velocity``): the setpoint a backend integrates is then the commanded one. Only robots with
+commands are fitted (``bag_log``): a hil bag's swarm ran its own controller, so its rows are left out and
+the prober is fitted alone. Positions are metres in the arena's frame (origin at its centre): given the
 arena, ``read_log`` refuses a position more than ``LOG_ARENA_MARGIN`` outside it (another unit or frame
 would fit without complaint, to parameters that mean nothing), and ``fit`` refuses to return a result
 that is not finite (an unexcited parameter's standard error, infinite, is recorded as None and named in
@@ -76,30 +83,39 @@ def _fail(path: str, what: str) -> None:
     raise ValueError(f"log {path}: {what}")
 
 
-def read_log(path: str, ctrl_dt: float, arena: ArenaConfig | None = None) -> dict[str, np.ndarray]:
+def read_log(path: str, ctrl_dt: float, arena: ArenaConfig | None = None, pose_topic: str | None = None,
+             command_topic: str | None = None, command_robot: int | None = None) -> dict[str, np.ndarray]:
     """The log at ``path`` (.npz, .csv or a rosbag2 folder) as {"t" (T,), "positions" (T, R, 2),
-    "commands" (T, R, 2)}, float64; ValueError naming the file and what is wrong: a file that is no
-    archive or no UTF-8 text, a missing or non-numeric array or column, unequal lengths, time that does
-    not advance by ``ctrl_dt`` (the env's control step) at every step, non-finite values, fewer than 3
-    steps or 2 robots, and, given the ``arena``, a position more than ``LOG_ARENA_MARGIN`` outside it."""
+    "commands" (T, R, 2)} float64, and "robots" (R,), the log's rows these are, and "uncommanded", the
+    rows left out (a bag's robots without commands: ``bag_log``); ValueError naming the file and what is
+    wrong: a file that is no archive or no UTF-8 text, a missing or non-numeric array or column, unequal
+    lengths, time that does not advance by ``ctrl_dt`` (the env's control step) at every step,
+    non-finite values, fewer than 3 steps or no robot, and, given the ``arena``, a position more than
+    ``LOG_ARENA_MARGIN`` outside it. ``pose_topic``, ``command_topic``, ``command_robot``: a bag's topics
+    (``records.rosbag.read_bag``; ValueError naming the flag for another format)."""
     if os.path.isdir(path):  # a rosbag2 folder (mjx_isli/records/rosbag.py)
-        from mjx_isli.records import rosbag
-
-        log = rosbag.read_bag(path, ctrl_dt)
-    elif path.endswith(".npz"):
-        log = _read_npz(path)
-    elif path.endswith(".csv"):
-        log = _read_csv(path)
+        log = bag_log(path, ctrl_dt, pose_topic, command_topic, command_robot)
     else:
-        _fail(path, "unknown format: expected .npz, .csv or a rosbag2 folder")
+        given = [f for f, v in (("--pose-topic", pose_topic), ("--command-topic", command_topic),
+                                ("--command-robot", command_robot)) if v is not None]
+        if given:
+            raise ValueError(f"{given[0]}: only for a rosbag2 log, and {path} is no folder")
+        if path.endswith(".npz"):
+            log = _read_npz(path)
+        elif path.endswith(".csv"):
+            log = _read_csv(path)
+        else:
+            _fail(path, "unknown format: expected .npz, .csv or a rosbag2 folder")
+        if log["positions"].ndim == 3:
+            log.update(robots=np.arange(log["positions"].shape[1]), uncommanded=np.arange(0))
     t, pos, cmd = log["t"], log["positions"], log["commands"]
     if t.ndim != 1 or pos.ndim != 3 or pos.shape[-1] != 2 or cmd.shape != pos.shape:
         _fail(path, f"shapes t {t.shape}, positions {pos.shape}, commands {cmd.shape}: expected (T,), "
                     "(T, R, 2) and (T, R, 2)")
     if len(t) != len(pos):
         _fail(path, f"unequal lengths: t has {len(t)} steps, positions {len(pos)}")
-    if len(t) < 3 or pos.shape[1] < 2:
-        _fail(path, f"{len(t)} steps of {pos.shape[1]} robots: at least 3 steps of 2 robots needed")
+    if len(t) < 3 or pos.shape[1] < 1:
+        _fail(path, f"{len(t)} steps of {pos.shape[1]} robots: at least 3 steps of 1 robot needed")
     for name, x in log.items():
         if not np.all(np.isfinite(x)):
             _fail(path, f"non-finite values in {name}")
@@ -112,6 +128,61 @@ def read_log(path: str, ctrl_dt: float, arena: ArenaConfig | None = None) -> dic
     if arena is not None:
         _check_in_arena(path, pos, arena)
     return log
+
+
+def bag_log(path: str, ctrl_dt: float, pose_topic: str | None = None, command_topic: str | None = None,
+            command_robot: int | None = None) -> dict[str, np.ndarray]:
+    """A rosbag2 folder (``records.rosbag.read_bag``) as ``read_log``'s dict: the commanded robots only,
+    their velocity commands, if the bag holds velocities, as ``accel_of_velocity``'s accelerations.
+
+    A robot whose commands the bag does not hold (in an ``isli hil`` bag, the swarm: it ran its own
+    flocking controller, and only the prober's Twist is recorded) cannot be simulated, so it is left out
+    (its row in "uncommanded"); what it did to the commanded robots (a bump) is then unexplained motion."""
+    from mjx_isli.records import rosbag
+
+    raw = rosbag.read_bag(path, ctrl_dt, pose_topic, command_topic, command_robot)
+    robots = np.flatnonzero(raw["commanded"])
+    commands = raw["commands"][:, robots]
+    if raw["kind"] == "velocity":
+        commands = accel_of_velocity(commands, ctrl_dt)
+    return {"t": raw["t"], "positions": raw["positions"][:, robots], "commands": commands, "robots": robots,
+            "uncommanded": np.flatnonzero(~raw["commanded"])}
+
+
+def accel_of_velocity(velocity: np.ndarray, ctrl_dt: float) -> np.ndarray:
+    """World-frame velocity commands (T, R, 2), m/s, each held over its control step -> the accelerations
+    (T, R, 2), m/s^2, whose zero-order-hold integral from rest they are: a_k = (v_k - v_{k-1}) / ctrl_dt,
+    v_{-1} = 0. So a backend that integrates its own setpoint (wheels, planar velocity mode) holds
+    exactly the commanded velocity, and a force-mode robot gets the acceleration that ``isli serve``
+    integrated into it (NumpyPolicy.velocity_command). Chosen over (v_k - v_meas_k) / ctrl_dt, v_meas
+    by finite differences of the logged positions (``isli hil``'s law on the true velocity), by
+    measurement (docs/LOOP.md): that one replays open loop on measured velocities, so a mismatch or the
+    fixes' noise accumulates."""
+    previous = np.concatenate([np.zeros_like(velocity[:1]), velocity[:-1]], axis=0)
+    return (velocity - previous) / ctrl_dt
+
+
+def uncommanded_note(path: str, log: dict[str, np.ndarray]) -> str | None:
+    """A line saying which of a log's robots were left out for want of commands (``bag_log``), or None."""
+    if not len(log["uncommanded"]):
+        return None
+    return (f"log {path}: fitting robot(s) {log['robots'].tolist()} only; robot(s) "
+            f"{_ranges(log['uncommanded'])} have no commands in it (in an isli hil bag, the swarm ran "
+            "its own controller)")
+
+
+def _ranges(rows: np.ndarray) -> str:
+    """[0, 1, 2, 5] -> "0-2, 5"."""
+    out, rows = [], [int(r) for r in rows]
+    start = prev = rows[0]
+    for r in [*rows[1:], None]:
+        if r is not None and r == prev + 1:
+            prev = r
+            continue
+        out.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if r is not None:
+            start = prev = r
+    return ", ".join(out)
 
 
 def _read_npz(path: str) -> dict[str, np.ndarray]:
