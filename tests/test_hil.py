@@ -36,6 +36,78 @@ def test_bad_flags_are_one_line(tmp_path, capsys, argv, message):
     assert len(err) == 1 and message in err[0], err
 
 
+def test_mocap_adds_noise_and_holds_a_dropped_fix():
+    from mjx_isli.deploy.hil import Mocap
+
+    true = np.array([[0.1, 0.2, 0.3], [-0.4, 0.5, -0.6]])
+    assert np.array_equal(Mocap(0.0, 0.0, np.random.default_rng(0)).fix(true), true)  # ideal: exact
+    noisy = Mocap(0.01, 0.0, np.random.default_rng(0))
+    errors = np.concatenate([noisy.fix(true)[:, :2] - true[:, :2] for _ in range(2000)])
+    assert np.std(errors) == pytest.approx(0.01, rel=0.05) and abs(np.mean(errors)) < 1e-3
+    lost = Mocap(0.0, 1.0, np.random.default_rng(0))  # every fix after the first dropped: the first held
+    first = lost.fix(true)
+    assert np.array_equal(lost.fix(true + 1.0), first)
+    half = Mocap(0.0, 0.5, np.random.default_rng(1))
+    half.fix(true)
+    held = np.mean([np.array_equal(half.fix(true + k)[0], half.last[0]) and half.last[0, 0] != true[0, 0] + k
+                    for k in range(1, 2001)])
+    assert held == pytest.approx(0.5, abs=0.05)
+
+
+def test_the_published_yaw_is_the_robots_and_a_twist_replaces_the_setpoint():
+    """The reference robot's true heading goes out (a point mass publishes yaw 0), and the action hil
+    gives a Twist moves the robot's velocity setpoint onto it, not the measured velocity."""
+    import jax
+
+    from mjx_isli.config import default_config
+    from mjx_isli.deploy.hil import prober_setpoint, sim_env, true_poses
+
+    cfg = default_config(n_agents=2)
+    point = sim_env(cfg, "pointmass")
+    state = point.reset(jax.random.PRNGKey(0))
+    poses = true_poses(point, state)
+    assert poses.shape == (3, 3) and np.all(poses[:, 2] == 0)
+    assert np.array_equal(prober_setpoint(state, 2), np.asarray(state.pipeline_state.velocities)[2])
+    ref = sim_env(cfg.with_overrides({"loop.position_noise": 0.01, "loop.dropout": 0.1}), "reference")
+    assert ref.cfg.loop.position_noise == 0 and ref.cfg.loop.dropout == 0  # they act on the mocap stream
+    state = ref.reset(jax.random.PRNGKey(0))
+    step = jax.jit(ref.step)
+    for _ in range(3):
+        state = step(state, np.array([1.0, 0.0], np.float32))
+    yaw = np.asarray(ref.physics.yaw(state.pipeline_state.physics))
+    assert np.array_equal(true_poses(ref, state)[:, 2], yaw.astype(np.float64)) and np.any(yaw != 0)
+    setpoint = prober_setpoint(state, 2)
+    assert np.allclose(setpoint, [3 * cfg.prober.max_accel * cfg.episode.ctrl_dt, 0.0], atol=1e-6)
+    assert not np.allclose(setpoint, np.asarray(state.pipeline_state.velocities)[2], atol=1e-4)
+
+
+@pytest.mark.slow
+def test_an_episode_on_the_reference_robot_over_loopback_dds(tmp_path):
+    """hil with the reference robot as the robots (hidden parameters from a seed), its motion capture
+    noisy and lossy, at real time: every step's poses go out with the robots' real headings, most steps
+    go round the loop, and the bag holds poses and commands. Bounded as the test above."""
+    from rosbags.rosbag2 import Reader
+
+    from mjx_isli.deploy import ros_msgs as m
+    from mjx_isli.deploy.numpy_policy import export_policy
+
+    export = str(tmp_path / "policy.npz")
+    export_policy(MODEL, export)
+    out = tmp_path / "hil"
+    assert main(["hil", "--export", export, "--backend", "reference", "--set", "reference.hidden_seed=3",
+                 "--set", "loop.position_noise=0.005", "--set", "loop.dropout=0.05", "--steps", "100",
+                 "--domain", "94", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    ep = summary["episode_results"][0]
+    assert summary["backend"] == "reference" and ep["answered"] > 60 and ep["serve"]["policy_steps"] >= 60
+    with Reader(str(out / "bag")) as bag:
+        arrays = [m.PoseArray.deserialize(raw).poses for c, _, raw in bag.messages()
+                  if c.topic == "/mocap/poses"]
+    assert len(arrays) == 100 and all(len(a) == 7 for a in arrays)
+    quat = np.array([[p.orientation.z, p.orientation.w] for p in arrays[-1]])
+    assert np.allclose(np.hypot(quat[:, 0], quat[:, 1]), 1.0, atol=1e-6) and np.any(quat[:, 0] != 0)
+
+
 @pytest.mark.slow
 def test_a_short_episode_over_loopback_dds_identifies_as_in_process(tmp_path, capsys):
     """200 steps (10 s of sim time) at twice real time with 50 ms of injected latency and 20 ms of jitter,

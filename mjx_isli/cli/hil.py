@@ -93,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps={steps} is invalid: must be in [1, {cfg.episode.length}] (episode.length)")
     dt = cfg.episode.ctrl_dt
     hc = hil.HilConfig(steps=steps, speed=args.speed, latency_s=args.latency, jitter_s=args.jitter,
-                       domain=args.domain)
+                       domain=args.domain, mocap_noise=cfg.loop.position_noise,
+                       mocap_dropout=cfg.loop.dropout)
     env = hil.sim_env(cfg, args.backend)
     os.makedirs(args.out, exist_ok=True)
     dp = dds.participant(args.domain, dds.LOOPBACK)

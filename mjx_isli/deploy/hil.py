@@ -3,20 +3,33 @@ the motion capture, the served prober (``isli serve``, another process) for itse
 
 One episode, control step k = 0 .. steps-1, each ``ctrl_dt / speed`` wall seconds (``speed`` 1: real time):
 
-    publish   every robot's true position as one PoseArray (the motion-capture bridge's form), stamped
-              k ctrl_dt s, yaw 0 (the env's robots keep their heading: a point mass has none)
+    publish   every robot's motion-capture fix as one PoseArray (the motion-capture bridge's form),
+              stamped k ctrl_dt s: the true position plus Gaussian noise of ``loop.position_noise`` (m),
+              or, with probability ``loop.dropout``, the robot's last fix held (``Mocap``); the yaw is the
+              robot's own where the backend has one (MJX robots, the reference robot; a point mass has
+              none: yaw 0), as quaternion (0, 0, sin yaw/2, cos yaw/2)
     listen    until the next step's time: each Twist on cmd_vel is held back ``latency`` + U[0, ``jitter``]
               (s of the sim clock: the injected transport delay), the first TwistStamped answering each
               step's poses (its stamp names them) gives the pose-to-command latency, each belief (and
               an export's leader-head estimate) is recorded
-    actuate   the newest released Twist, turned to the world frame by the prober's yaw, becomes the
-              acceleration that reaches that velocity in one step, (v_cmd - v) / ctrl_dt, the env's
-              continuous action a / max_accel; no Twist released since the last step is a missed deadline
+    actuate   the newest released Twist, turned to the world frame by the prober's true yaw, becomes the
+              acceleration that moves the robot's velocity setpoint to it in one step, (v_cmd - v) /
+              ctrl_dt, the env's continuous action a / max_accel (clipped to +-1): v is the backend's
+              setpoint (``velocity_command``, the ZOH integral of the commands, of the wheels and reference
+              robots: a TurboPi takes a Twist as its setpoint, so the setpoint, not the measured velocity,
+              is what the next command replaces), or the velocity where the backend integrates none (point
+              masses, the planar robot); no Twist released since the last step is a missed deadline
               (the robot holds the last command, as a TurboPi does); a step whose simulation ends over
               half a period past its time counts as the sim falling behind (``speed`` too high for it)
 
 The env is the scenario's own with ``episode.action_mode`` continuous, which moves nothing but how the
-prober's acceleration is given (actions.to_accel). ``in_process`` runs the same episode (the same key)
+prober's acceleration is given (actions.to_accel), and without the loop's sensing fields
+(``loop.position_noise``, ``loop.dropout``): those act on the motion-capture stream that the served
+prober reads, and the swarm's robots, which run their flocking on the robot side, read true positions.
+``--backend reference`` runs the roller-level robot (physics/reference.py) as the robots: hardware in the
+loop on the hardware stand-in, its hidden parameters from ``reference.hidden_seed``.
+
+``in_process`` runs the same episode (the same key)
 with the exported policy in this process, optionally with ``loop.act_latency`` steps of actuation delay,
 which is what the DDS loop adds to it: the served identification should match one of those. With
 ``--commit P`` the served prober runs ``isli serve --commit P`` and the in-process one the same rule
@@ -26,6 +39,7 @@ which is what the DDS loop adds to it: the served identification should match on
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -56,12 +70,51 @@ class HilConfig:
     latency_s: float = 0.0  # s of sim time, added to every command
     jitter_s: float = 0.0  # s of sim time, uniform [0, jitter] added on top, per command
     domain: int = 0  # DDS domain id
+    mocap_noise: float = 0.0  # m, std of the published fixes per axis (the scenario's loop.position_noise)
+    mocap_dropout: float = 0.0  # probability per robot and step that a fix is lost (loop.dropout)
 
 
 def sim_env(cfg: ScenarioConfig, backend: str):
-    """The scenario's env with the prober's acceleration given as a continuous action."""
+    """The scenario's env with the prober's acceleration given as a continuous action, its loop without
+    the sensing fields that ``Mocap`` applies to the published stream instead."""
     episode = dataclasses.replace(cfg.episode, action_mode="continuous")
-    return make_env(dataclasses.replace(cfg, episode=episode), backend=backend)
+    loop = dataclasses.replace(cfg.loop, position_noise=0.0, dropout=0.0)
+    return make_env(dataclasses.replace(cfg, episode=episode, loop=loop), backend=backend)
+
+
+class Mocap:
+    """The motion-capture bridge's fixes, (R, 3) x m, y m, yaw rad: true poses plus Gaussian position
+    noise of ``noise`` m per axis, each robot's fix dropped with probability ``dropout`` per step and its
+    last one held (a rigid body lost for a frame), as env/loop.py's sense stage does."""
+
+    def __init__(self, noise: float, dropout: float, rng: np.random.Generator):
+        self.noise, self.dropout, self.rng = noise, dropout, rng
+        self.last: np.ndarray | None = None
+
+    def fix(self, poses: np.ndarray) -> np.ndarray:
+        out = np.array(poses, np.float64)
+        out[:, :2] += self.noise * self.rng.standard_normal((len(out), 2))
+        if self.last is not None:
+            dropped = self.rng.random(len(out)) < self.dropout
+            out[dropped] = self.last[dropped]
+        self.last = out
+        return out
+
+
+def true_poses(env: Any, state: Any) -> np.ndarray:
+    """(R, 3) x, y (m) and yaw (rad) of every robot; yaw 0 on a backend without one (point masses)."""
+    pos = np.asarray(state.pipeline_state.positions, np.float64)
+    yaw_of = getattr(env.physics, "yaw", None)
+    yaw = np.zeros(len(pos)) if yaw_of is None else np.asarray(yaw_of(state.pipeline_state.physics))
+    return np.concatenate([pos, yaw[:, None]], axis=1)
+
+
+def prober_setpoint(state: Any, n: int) -> np.ndarray:
+    """(2,) m/s, world frame: the prober's velocity setpoint, which a Twist replaces (module docstring,
+    actuate): the backend's ``velocity_command`` where it keeps one, else its velocity."""
+    physics = state.pipeline_state.physics
+    held = getattr(physics, "velocity_command", None)
+    return np.asarray(state.pipeline_state.velocities if held is None else held)[n]
 
 
 def in_process(policy: NumpyPolicy | CommitPolicy, cfg: ScenarioConfig, backend: str, seed: int, steps: int,
@@ -87,8 +140,10 @@ def in_process(policy: NumpyPolicy | CommitPolicy, cfg: ScenarioConfig, backend:
     return out
 
 
-def _pose_array(m: Any, positions: np.ndarray, t: float) -> Any:
-    poses = [m.Pose(position=m.Point(x=float(x), y=float(y))) for x, y in positions]
+def _pose_array(m: Any, poses_xyyaw: np.ndarray, t: float) -> Any:
+    poses = [m.Pose(position=m.Point(x=float(x), y=float(y)),
+                    orientation=m.Quaternion(z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
+             for x, y, yaw in poses_xyyaw]
     return m.PoseArray(header=m.Header(stamp=m.stamp(t), frame_id=dds.FRAME_ID), poses=poses)
 
 
@@ -132,9 +187,10 @@ def run_episode(env: Any, seed: int, hc: HilConfig, dp: Any, rng: np.random.Gene
     def sim_time(wall: float) -> float:
         return (wall - start) * hc.speed
 
+    mocap = Mocap(hc.mocap_noise, hc.mocap_dropout, rng)
     for k in range(hc.steps):
-        pos = np.asarray(state.pipeline_state.positions)
-        msg = _pose_array(m, pos, k * dt)
+        true = true_poses(env, state)
+        msg = _pose_array(m, mocap.fix(true), k * dt)
         poses_w.write(msg)
         published[k] = time.monotonic()
         if bag:
@@ -164,9 +220,8 @@ def run_episode(env: Any, seed: int, hc: HilConfig, dp: Any, rng: np.random.Gene
             queue = [c for c in queue if c[0] > now]
         else:
             held += 1
-        v_cmd = serve.to_world(twist[0], twist[1], 0.0)
-        v = np.asarray(state.pipeline_state.velocities)[n]
-        action = np.clip((v_cmd - v) / dt / max_accel, -1.0, 1.0).astype(np.float32)
+        v_cmd = serve.to_world(twist[0], twist[1], float(true[n, 2]))
+        action = np.clip((v_cmd - prober_setpoint(state, n)) / dt / max_accel, -1.0, 1.0).astype(np.float32)
         t0 = time.monotonic()
         state = jax.block_until_ready(step(state, action))
         sim_s.append(time.monotonic() - t0)
