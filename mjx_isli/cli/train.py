@@ -79,6 +79,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="override a scenario field of a fresh run, e.g. --set mjx.floor_friction=0.5")
     p.add_argument("--ppo", action="append", metavar="KEY=VALUE",
                    help="override a PPO field of a fresh run, e.g. --ppo update_epochs=2")
+    p.add_argument("--fitted", default=None, metavar="FIT_JSON",
+                   help="a fresh run's domain randomisation centred on an isli fit result: each fitted "
+                        "parameter a randomise.* range of +-K standard errors (at least +-5%%), the latency "
+                        "as loop.act_latency, the fit's mjx.robot (evaluation/fitted.py); --set wins")
+    p.add_argument("--fitted-sigmas", type=float, default=None, metavar="K",
+                   help="with --fitted: the ranges' half-width in standard errors (default: 2)")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget of this invocation; checkpoints and stops before passing it")
     p.add_argument("--fit-schedule", action="store_true",
@@ -111,9 +117,12 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
 
     scenario_overrides = parse_overrides(getattr(args, "set", None))
     ppo_overrides = parse_overrides(getattr(args, "ppo", None))
+    if args.fitted_sigmas is not None and args.fitted is None:
+        raise ValueError("--fitted-sigmas needs --fitted")
     if args.resume is not None:
-        if scenario_overrides or ppo_overrides:
-            raise ValueError("--set and --ppo apply to a fresh run; a resumed run keeps its stored configs")
+        if scenario_overrides or ppo_overrides or args.fitted is not None:
+            raise ValueError("--set, --ppo and --fitted apply to a fresh run; a resumed run keeps its stored "
+                             "configs")
         meta = checkpoint.load_meta(args.resume)
         ppo = ppo_from_dict(meta["ppo"])
         scenario = from_dict(meta["scenario"])
@@ -133,7 +142,17 @@ def resolve_configs(args: argparse.Namespace) -> tuple[Any, Any, str, int]:
     if args.ff:
         overrides["network.memory"] = False
     ppo = ppo.with_overrides(overrides)
-    scenario = from_dict({"swarm.n_agents": args.n if args.n is not None else 6, **scenario_overrides})
+    centred = {}
+    if args.fitted is not None:
+        from mjx_isli.evaluation import fitted
+
+        fit = fitted.load_fit(args.fitted)
+        centred = fitted.overrides(fit, fitted.SIGMAS if args.fitted_sigmas is None else args.fitted_sigmas)
+        if (args.backend or "pointmass") != "mjx":
+            raise ValueError(f"--fitted {args.fitted}: a fit of the MJX {fit['robot']} robot trains on "
+                             "--backend mjx")
+    scenario = from_dict({"swarm.n_agents": args.n if args.n is not None else 6, **centred,
+                          **scenario_overrides})
     return scenario, ppo, args.backend or "pointmass", args.seed if args.seed is not None else 0
 
 
