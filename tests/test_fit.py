@@ -4,6 +4,7 @@ simulator generated with noise."""
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -89,6 +90,23 @@ def test_standard_errors_are_those_of_least_squares_and_inf_where_unexcited():
     r = np.asarray(residuals(jnp.array([a_hat, 0.3])))
     expected = np.sqrt(r @ r / (50 - 2) / float(jnp.sum(x * x)))
     assert errors[0] == pytest.approx(expected, rel=1e-3) and errors[1] == float("inf")
+
+
+def test_standard_errors_fall_back_to_differences_where_the_derivatives_are_nan():
+    """The same linear model with a term whose forward derivative is NaN at zero though its value is not
+    (sqrt at 0, as MJX's contact normals give the wheels robot): the errors by central differences."""
+    x = jnp.linspace(-1.0, 1.0, 50)
+    y = 2.0 * x + jnp.asarray(np.random.default_rng(0).normal(0.0, 0.1, 50), jnp.float32)
+
+    def residuals(p):
+        return p[0] * x + 0.0 * jnp.sqrt(p[1] - 0.3) - y
+
+    a_hat = float(jnp.sum(x * y) / jnp.sum(x * x))
+    assert np.isnan(np.asarray(jax.jacfwd(residuals)(jnp.array([a_hat, 0.3])))).any()
+    errors = sysid._standard_errors(lambda p: residuals(p.at[1].set(0.3)), np.array([a_hat, 0.3]), 2)
+    r = np.asarray(residuals(jnp.array([a_hat, 0.3])))
+    expected = np.sqrt(r @ r / (50 - 2) / float(jnp.sum(x * x)))
+    assert errors[0] == pytest.approx(expected, rel=1e-2) and errors[1] == float("inf")
 
 
 def test_the_excitation_holds_each_block_then_its_negative_within_the_bound():

@@ -398,6 +398,8 @@ def _standard_errors(residuals, best: np.ndarray, n_continuous: int) -> list[flo
     r = np.asarray(residuals(x), np.float64)
     jac = np.asarray(jax.jit(jax.jacfwd(lambda c: residuals(x.at[:n_continuous].set(c))))(x[:n_continuous]),
                      np.float64)
+    if not np.all(np.isfinite(jac)):  # MJX's derivatives through the wheels robot's contacts come out NaN
+        jac = _central_differences(residuals, best, n_continuous)  # (measured): the slopes by differences
     dof = max(r.size - n_continuous, 1)
     s2 = float(r @ r) / dof
     jtj = jac.T @ jac
@@ -406,6 +408,23 @@ def _standard_errors(residuals, best: np.ndarray, n_continuous: int) -> list[flo
     inv_diag = (eigvec[:, ~null] ** 2 / eigval[~null]).sum(axis=1)
     unexcited = (eigvec[:, null] ** 2).sum(axis=1) > 1e-2
     return [float("inf") if u else float(np.sqrt(s2 * d)) for d, u in zip(inv_diag, unexcited, strict=True)]
+
+
+FD_RELATIVE_STEP = 0.01  # relative step of the central differences, of max(|x|, FD_MIN_STEP_SCALE);
+FD_MIN_STEP_SCALE = 0.1  # chosen here: 1% of a friction or gain moves positions by far more than float32's
+# rounding of them (1e-7 m at 1 m), and the slope over +-1% is the local one for these smooth losses
+
+
+def _central_differences(residuals, best: np.ndarray, n_continuous: int) -> np.ndarray:
+    """(M, n_continuous) d residuals / d x by central differences, every perturbed point in one vmapped
+    call; the latency (after the continuous parameters) held."""
+    h = FD_RELATIVE_STEP * np.maximum(np.abs(best[:n_continuous]), FD_MIN_STEP_SCALE)
+    points = np.repeat(best[None], 2 * n_continuous, axis=0)
+    for i in range(n_continuous):
+        points[2 * i, i] += h[i]
+        points[2 * i + 1, i] -= h[i]
+    out = np.asarray(jax.jit(jax.vmap(residuals))(jnp.asarray(points, jnp.float32)), np.float64)
+    return ((out[0::2] - out[1::2]) / (2 * h[:, None])).T
 
 
 def excitation(n_robots: int, steps: int, max_accel: float, seed: int = 0,
