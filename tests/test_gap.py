@@ -69,6 +69,9 @@ def test_a_fit_result_becomes_the_fitted_condition_and_its_physics_needs_mjx():
         gap.matrix(default_config(), "pointmass", ["oracle"], ["fitted"], 2, table=table)
     with pytest.raises(ValueError, match="not an isli fit result"):
         gap.fitted_condition({"parameters": []})
+    with pytest.raises(ValueError, match="condition wide: swarm.n_agents is not a loop"):
+        gap.matrix(default_config(), "pointmass", ["oracle"], ["wide"], 2,
+                   table={**gap.CONDITIONS, "wide": {"swarm.n_agents": 3}})  # the step reads that statically
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -79,3 +82,28 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["gap", "--prober", "oracle", "--episodes", "2", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+@pytest.mark.slow
+def test_one_runner_per_row_gives_each_conditions_own_episodes():
+    """The row's one compiled runner (gap.ConditionEnv, the condition a traced index) against each
+    condition's own env evaluated on its own, as every cell was before: the same per-episode results, bit
+    for bit, for the nominal cell (the loop at its ideal values), a latency (widened rings), noise and a
+    stopped robot; the random prober, whose actions draw from the episode keys, included."""
+    from mjx_isli.env.env import make_env
+    from mjx_isli.evaluation.evaluate import evaluate, make_prober
+
+    cfg = default_config(**{"episode.length": 48})
+    conditions = ["nominal", "latency3", "noise2cm", "stopped1"]
+    table = {**gap.CONDITIONS, "stopped1": {"loop.stopped_robots": 1, "loop.stop_window": [0.5, 1.5]}}
+    summary, arrays = gap.matrix(cfg, "pointmass", ["random"], conditions, 5, seed=3, chunk=16, table=table)
+    cells = summary["rows"][0]["cells"]
+    assert len({c["return_mean"] for c in cells.values()}) == len(conditions)  # each condition its own
+    for j, name in enumerate(conditions):
+        env = make_env(cfg.with_overrides(table[name]))
+        _, alone = evaluate(env, make_prober(env, "random", None), 5, 3, 16)
+        np.testing.assert_array_equal(arrays["identified"][0, j], alone["identified"], err_msg=name)
+        np.testing.assert_array_equal(arrays["time_to_identification"][0, j], alone["time_to_identification"],
+                                      err_msg=name)
+        assert cells[name]["return_mean"] == pytest.approx(
+            float(np.mean(alone["return"])), rel=1e-6), name

@@ -12,10 +12,17 @@ through ROS 2, section IV); ``CONDITIONS`` says what each sets. "latency k" is k
 end-to-end delay split between sensing and actuation (obs k // 2, act k - k // 2), because a ROS 2 loop
 delays both (the fix's transport to the node, the command's to the robot). An ``isli fit`` result adds
 the column "fitted" (``fitted_condition``): the robots as the fit found them.
+
+A row compiles once: ``ConditionEnv`` holds every condition's env and starts an episode of any of them
+from the condition's index, a traced value, and one env with the loop steps them all (a condition sets
+only ``loop.*`` and ``randomise.*``, what the env draws at reset into ``EnvState.loop`` and
+``EnvState.params``; the step reads those, never the static ``loop`` block). So one runner per prober
+runs every cell, each cell still the condition's own env's episodes, bit for bit (tests/test_gap.py).
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -36,6 +43,63 @@ CONDITIONS: dict[str, dict[str, Any]] = {
                  "loop.position_noise": 0.01, "loop.dropout": 0.05, "loop.speed_spread": 0.1,
                  "loop.gain_spread": 0.1},  # all of the above at once, at their mild settings
 }
+
+
+CONDITION_FIELDS = ("loop.", "randomise.")  # what a condition may set: drawn at reset, read by the step
+
+
+class ConditionEnv:
+    """The envs of a row's conditions as one env: ``reset_with_params(rng, index)`` starts condition
+    ``index``'s episode of ``rng`` (its env's ``reset``: starts, leader, physics and loop draws, first
+    observation), ``step`` is the step of an env with the loop (the first condition's that has one), and
+    every other attribute is that env's. ``index`` is a traced int32, so the runner
+    (``runner.make_runner``, given it as per-slot ``params``) compiles once for every condition.
+
+    The step reads the loop only through ``EnvState.loop`` (``loop.LoopParams`` and the rings) and the
+    physics only through ``EnvState.params``, which is why one step serves every condition; a condition
+    without the loop (the nominal one) gets the loop at its ideal values, with which the env is the one
+    without it bit for bit (env/loop.py). The rings are widened to the largest latency of the row: a
+    fresh ring holds the first fix in every slot and zero commands (``loop.init``), so the widened one
+    holds the same.
+    """
+
+    def __init__(self, envs: list):
+        from mjx_isli.env import loop
+
+        self.envs = envs
+        looped = [e for e in envs if e.loop]
+        self.stepper = looped[0] if looped else envs[0]
+        self.cfg = self.stepper.cfg
+        self._slots = (max(loop.slots(e.cfg)[0] for e in envs), max(loop.slots(e.cfg)[1] for e in envs))
+
+    def __getattr__(self, name: str):
+        return getattr(self.stepper, name)
+
+    def step(self, state, action):
+        return self.stepper.step(state, action)
+
+    def reset_with_params(self, rng, index):
+        import jax
+
+        return jax.lax.switch(index, [functools.partial(self._reset, e) for e in self.envs], rng)
+
+    def _reset(self, env, rng):
+        import jax
+        import jax.numpy as jnp
+
+        from mjx_isli.env import loop
+
+        state = env.reset(rng)
+        if not self.stepper.loop:
+            return state
+        es = state.pipeline_state
+        ls = es.loop if es.loop is not None else loop.init(env.cfg, jax.random.fold_in(rng, loop.LOOP_SALT),
+                                                           es.positions, es.velocities)
+        obs_slots, act_slots = self._slots
+        ls = ls.replace(fix_pos=jnp.broadcast_to(ls.fix_pos[:1], (obs_slots, *ls.fix_pos.shape[1:])),
+                        fix_vel=jnp.broadcast_to(ls.fix_vel[:1], (obs_slots, *ls.fix_vel.shape[1:])),
+                        commands=jnp.zeros((act_slots, *ls.commands.shape[1:]), ls.commands.dtype))
+        return state.replace(pipeline_state=es.replace(loop=ls))
 
 
 def parse_conditions(names: str | None, table: dict[str, dict] | None = None) -> list[str]:
@@ -89,27 +153,34 @@ def matrix(cfg, backend: str, probers: list[str], conditions: list[str], episode
     """Evaluate every prober (a baseline's name, else a checkpoint path; a checkpoint of the other
     backend runs with --transfer's leave) under every condition over ``episodes`` episodes of ``seed``:
     (summary with its "rows", arrays "identified" and "time_to_identification" of shape (probers,
-    conditions, episodes)). Each cell compiles its own evaluation: a condition changes the env."""
+    conditions, episodes)). A row compiles one runner (``ConditionEnv``): its cells differ by the
+    condition's index alone."""
     from mjx_isli.env.env import make_env
     from mjx_isli.evaluation.evaluate import evaluate, make_prober
+    from mjx_isli.evaluation.runner import make_runner
     from mjx_isli.probers.baselines import BASELINES
 
     table = CONDITIONS if table is None else table
     conditions = parse_conditions(",".join(conditions), table)
     for name in conditions:  # every condition's scenario, checked before the first cell runs
+        outside = [k for k in table[name] if not k.startswith(CONDITION_FIELDS)]
+        if outside:
+            raise ValueError(f"condition {name}: {outside[0]} is not a loop.* or randomise.* field")
         physical = cfg.with_overrides(table[name]).randomise.physical
         if physical and backend != "mjx":
             raise ValueError(f"condition {name}: randomise.{sorted(physical)[0]} is a physical parameter of "
                              "the MJX robots: run it with --backend mjx")
+    env = ConditionEnv([make_env(cfg.with_overrides(table[name]), backend=backend) for name in conditions])
     rows, hits, ttis = [], [], []
     for spec in probers:
         policy, checkpoint = (spec, None) if spec in BASELINES else (None, spec)
         transfer = checkpoint is not None and _backend_of(checkpoint) != backend
+        prober = make_prober(env, policy, checkpoint, transfer=transfer)
+        runner = make_runner(env, prober, chunk=chunk)  # compiled at its first cell, reused by the others
         cells, nominal, row_hits, row_ttis = {}, None, [], []
-        for name in conditions:
-            env = make_env(cfg.with_overrides(table[name]), backend=backend)
-            prober = make_prober(env, policy, checkpoint, transfer=transfer)
-            summary, result = evaluate(env, prober, episodes, seed, chunk, progress=progress)
+        for index, name in enumerate(conditions):
+            run = functools.partial(runner, params=np.full((1, episodes), index, np.int32))
+            summary, result = evaluate(env, prober, episodes, seed, chunk, progress=progress, runner=run)
             cells[name] = cell(summary, result, nominal)
             nominal = nominal or result
             row_hits.append(result["identified"])
