@@ -139,3 +139,34 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, field):
     assert main(["bench", "--quick", "--out", str(tmp_path / "x.json"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0]
+
+
+def test_the_cpu_profile_measures_planar_and_wheels_as_pairs():
+    labels = [label for label, _ in suite.SECTIONS["env"](profiles.PROFILES["cpu"])]
+    robots = [(r["backend"], r["n_agents"], r["batch"]) for r in labels if r["backend"] != "pointmass"]
+    assert robots[:3] == [("mjx+wheels", 6, 16), ("mjx+wheels", 30, 16), ("mjx+wheels", 10, 16)]
+    assert len(robots) == 4 * 2  # the pair at every N and MJX batch of the profile
+
+
+def test_the_summary_divides_the_wheels_cost_by_the_planar_one_and_judges_it_on_a_cpu():
+    def doc(platform):
+        rows = [{"backend": b, "n_agents": 6, "batch": batch, "env_steps_per_s": rate}
+                for b, batch, rate in (("mjx", 16, 300.0), ("wheels", 16, 100.0), ("mjx", 64, 400.0),
+                                       ("wheels", 64, 320.0))]
+        return {"device": {"platform": platform, "device_kind": "x", "device_count": 1},
+                "profile_name": "cpu", "sections": {"env": {"status": "ok", "results": rows}}}
+
+    cpu = summary.headline(doc("cpu"))
+    assert cpu["wheels_cost_over_planar"] == pytest.approx({"n6_b16": 3.0, "n6_b64": 1.25})
+    (target,) = cpu["cpu_targets"]
+    assert target["measured"] == pytest.approx(3.0) and target["met"] is False  # the worst batch
+    paired = doc("cpu")
+    rows = paired["sections"]["env"]["results"]
+    paired["sections"]["env"]["results"] = [{"backend": "mjx+wheels", "n_agents": 6, "batch": 16,
+                                             "models": {"mjx": rows[0], "wheels": rows[1]},
+                                             "wheels_cost_over_planar": 2.5}]
+    both = summary.headline(paired)  # a pair's rows count as the models' own; its ratio is its own
+    assert both["env_best"]["wheels_n6"]["env_steps_per_s"] == 100.0
+    assert both["wheels_cost_over_planar"] == {"n6_b16": 2.5} and both["cpu_targets"][0]["met"] is False
+    assert summary.headline(doc("gpu"))["cpu_targets"][0]["measured"] is None
+    assert "wheels / planar cost per env step n6_b16: 3" in summary.table({**doc("cpu"), "summary": cpu})

@@ -56,7 +56,7 @@ PROFILES: dict[str, Profile] = {
                      latency_networks=(("flatten", 6),), flops_batch=64, matmul_size=512, copy_mib=64,
                      max_seconds=600.0),
     "cpu": Profile(n_agents=(6, 10, 20, 30), batch=(16, 64, 256, 1024), mjx_batch=(16, 64), steps=64,
-                   mjx_steps=8, repeats=3, env_backends=("pointmass", "mjx"), mjc_steps=400,
+                   mjx_steps=8, repeats=3, env_backends=("pointmass", "mjx", "wheels"), mjc_steps=400,
                    presets=("smoke", "paper"), train_backends=("pointmass",), train_updates=1, train_calls=2,
                    eval_backends=("pointmass", "mjx"), eval_episodes=256, mjx_eval_episodes=16,
                    eval_policy="oracle", eval_network="paper", eval_repeats=1, latency_calls=2000,

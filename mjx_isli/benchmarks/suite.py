@@ -7,7 +7,8 @@ Sections (``--sections``; the first six by default, run in this order), one modu
 mjx_isli/benchmarks/:
   env      env steps/s of ``jax.vmap(env.step)`` over B envs, T steps scanned in one jit, per env model
            (``ENV_MODELS``: pointmass, mjx with the planar robot, wheels: mjx with mjx.robot=wheels), N
-           and B: the real swarm controller, random prober actions, no resets.
+           and B: the real swarm controller, random prober actions, no resets; the planar and the
+           wheels robot as a pair, their calls alternating, with the wheels' cost over the planar's.
   mjc      MuJoCo C (``mujoco.mj_step``, one thread) on the MJX backend's MJCF with the same drive-force
            law under random commands (physics only), and the ratio MJX / C.
   train    end-to-end PPO env steps/s per backend and preset (``Trainer.run`` calls after a warm-up call,

@@ -14,7 +14,24 @@ TARGETS = (
     ("eval_mjx_10k_s5", "eval 10,000 x 1024 steps, MJX, S5 prober, s", "<=", 120.0),
     ("mjx_n30_over_n6", "MJX cost per env step, N=30 / N=6 at the same batch (worst batch)", "<=", 5.0),
     ("policy_step_cpu_ms", "policy step, CPU, batch 1 (device-resident inputs), ms", "<=", 1.0),
+    ("env_wheels_n6_b4096", "env, wheels robot, N=6, B=4096, env steps/s", ">=", 3e5),
+    ("env_wheels_n6_b16384", "env, wheels robot, N=6, B=16384, env steps/s", ">=", 3e5),
 )
+# Targets of a CPU run (docs/PERFORMANCE.md, "The wheels robot against the planar one"), judged only where
+# the bench ran on a CPU: the ratio of two rates of one run, so that the machine's speed and load cancel.
+CPU_TARGETS = (
+    ("wheels_over_planar_n6", "wheels robot's cost per env step / planar robot's, N=6, worst batch", "<=",
+     1.5),
+)
+
+
+def _judge(targets, measured: dict[str, Any]) -> list[dict[str, Any]]:
+    out = []
+    for key, what, op, limit in targets:
+        value = measured.get(key)
+        met = None if value is None else (value >= limit if op == ">=" else value <= limit)
+        out.append({"key": key, "what": what, "target": f"{op} {limit:g}", "measured": value, "met": met})
+    return out
 
 
 def ok_rows(doc: dict[str, Any], section: str) -> list[dict[str, Any]]:
@@ -27,7 +44,9 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
     """Headline numbers across sections: best env rates, MJX N=30/N=6 cost, MJX/C, training split and
     FLOP rate as a fraction of the measured matmul rate, eval times, latency; the performance targets."""
     s: dict[str, Any] = {}
-    env = ok_rows(doc, "env")
+    pairs = [r for r in ok_rows(doc, "env") if "models" in r]  # env.paired_throughput's rows
+    env = [r for r in ok_rows(doc, "env") if "models" not in r] + [m for r in pairs
+                                                                   for m in r["models"].values()]
     best: dict[str, dict[str, Any]] = {}
     for r in env:
         key = f"{r['backend']}_n{r['n_agents']}"
@@ -40,8 +59,11 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
              and n_hi != n_lo}
     s["mjx_cost_ratio"] = {"n_small": n_lo, "n_large": n_hi, "by_batch": ratio}
     wheels = {(r["n_agents"], r["batch"]): r["env_steps_per_s"] for r in env if r["backend"] == "wheels"}
-    s["wheels_cost_over_planar"] = {f"n{n}_b{b}": mjx[(n, b)] / rate for (n, b), rate in wheels.items()
-                                    if (n, b) in mjx}  # cost per env step, wheels / planar
+    # cost per env step, wheels / planar: a pair's own (alternating calls), else the two rows' rates
+    over = {(n, b): mjx[(n, b)] / rate for (n, b), rate in wheels.items() if (n, b) in mjx}
+    over.update({(r["n_agents"], r["batch"]): r["wheels_cost_over_planar"] for r in pairs})
+    s["wheels_cost_over_planar"] = {f"n{n}_b{b}": v for (n, b), v in sorted(over.items())}
+    wheels_n6 = [v for (n, _), v in over.items() if n == 6]
     c = {r["n_agents"]: r["env_steps_per_s"] for r in ok_rows(doc, "mjc")}
     s["mjx_over_c"] = {f"n{n}": {"best_mjx_batch": best[f"mjx_n{n}"]["batch"],
                                  "ratio": best[f"mjx_n{n}"]["env_steps_per_s"] / rate}
@@ -86,13 +108,13 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
         "eval_mjx_10k_s5": s["eval_s_per_10k_episodes"].get("mjx_s5"),
         "mjx_n30_over_n6": max(ratio.values()) if ratio and (n_lo, n_hi) == (6, 30) else None,
         "policy_step_cpu_ms": lat.get("cpu", {}).get("flatten_n6"),
+        "env_wheels_n6_b4096": wheels.get((6, 4096)),
+        "env_wheels_n6_b16384": wheels.get((6, 16384)),
     }
-    s["targets"] = []
-    for key, what, op, limit in TARGETS:
-        value = measured[key]
-        met = None if value is None else (value >= limit if op == ">=" else value <= limit)
-        s["targets"].append({"key": key, "what": what, "target": f"{op} {limit:g}", "measured": value,
-                             "met": met})
+    s["targets"] = _judge(TARGETS, measured)
+    on_cpu = doc.get("device", {}).get("platform") == "cpu"
+    s["cpu_targets"] = _judge(CPU_TARGETS, {"wheels_over_planar_n6": max(wheels_n6) if on_cpu and wheels_n6
+                                            else None})
     return s
 
 
@@ -119,6 +141,8 @@ def table(doc: dict[str, Any]) -> str:
     for b, v in s.get("mjx_cost_ratio", {}).get("by_batch", {}).items():
         lines.append(f"  mjx cost N={s['mjx_cost_ratio']['n_large']}/N={s['mjx_cost_ratio']['n_small']} "
                      f"B={b}: {_fmt(v)}")
+    for key, v in s.get("wheels_cost_over_planar", {}).items():
+        lines.append(f"  wheels / planar cost per env step {key}: {_fmt(v)}")
     for key, v in s.get("mjx_over_c", {}).items():
         lines.append(f"  mjx / MuJoCo C {key}: {_fmt(v['ratio'])} (B={v['best_mjx_batch']})")
     for key, v in s.get("train", {}).items():
@@ -138,9 +162,12 @@ def table(doc: dict[str, Any]) -> str:
         lines.append(f"  FLOPs/env step {key}: act {_fmt(v['act'])}, update {_fmt(v['update'])}")
     for dtype, v in s.get("matmul_flop_per_s", {}).items():
         lines.append(f"  matmul {dtype}: {_fmt(v)} FLOP/s")
-    if s.get("targets"):
-        lines.append("  the performance targets are for one H100:")
-    for t in s.get("targets", []):
-        met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
-        lines.append(f"  target {t['key']:28s} {t['target']:>9s}  measured {_fmt(t['measured']):>9s}  {met}")
+    for title, key in (("the performance targets are for one H100:", "targets"),
+                       ("the CPU targets (ratios of one run):", "cpu_targets")):
+        if s.get(key):
+            lines.append(f"  {title}")
+        for t in s.get(key, []):
+            met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
+            lines.append(f"  target {t['key']:28s} {t['target']:>9s}  measured {_fmt(t['measured']):>9s}  "
+                         f"{met}")
     return "\n".join(lines)
