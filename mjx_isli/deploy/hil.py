@@ -29,9 +29,9 @@ prober reads, and the swarm's robots, which run their flocking on the robot side
 ``--backend reference`` runs the roller-level robot (physics/reference.py) as the robots: hardware in the
 loop on the hardware stand-in, its hidden parameters from ``reference.hidden_seed``.
 
-``in_process`` runs the same episode (the same key)
-with the exported policy in this process, optionally with ``loop.act_latency`` steps of actuation delay,
-which is what the DDS loop adds to it: the served identification should match one of those. With
+``in_process`` runs the same episode (the same key) with the exported policy in this process, optionally
+with ``loop.act_latency`` steps of actuation delay, which is what the DDS loop adds to it: the served
+identification should match one of those. With
 ``--commit P`` the served prober runs ``isli serve --commit P`` and the in-process one the same rule
 (numpy_policy.CommitPolicy); each reports the control step it committed at.
 """

@@ -27,10 +27,12 @@ import json
 import math
 from typing import Any
 
+from mjx_isli.evaluation import sysid
+
 SIGMAS = 2.0  # standard errors on each side of the fitted value; chosen here (a Gaussian's 95% interval)
 MIN_RELATIVE_HALF_WIDTH = 0.05  # of the fitted value; chosen here (module docstring)
-RANDOMISED = ("floor_friction", "mass", "motor_gain", "roller_friction", "stall_torque")  # the fit's
-# continuous parameters (evaluation/sysid.py CONTINUOUS), each a field of config.RandomiseConfig
+RANDOMISED = tuple(sysid.CONTINUOUS)  # the fit's continuous parameters, each a field of
+# config.RandomiseConfig
 
 
 def load_fit(path: str) -> dict[str, Any]:

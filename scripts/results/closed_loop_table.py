@@ -16,9 +16,7 @@ episodes), and for a fine-tune that the transfer table does not list, its own cl
 
 from __future__ import annotations
 
-import argparse
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -31,14 +29,11 @@ sys.path.insert(0, str(ROOT / "scripts" / "results"))
 import transfer_table  # noqa: E402
 
 from mjx_isli.evaluation import stats  # noqa: E402
-from mjx_isli.records import layout  # noqa: E402
 
-DOC = ROOT / "docs" / "REFERENCE_ROBOT.md"
 RUNS = ROOT / "results" / "closed-loop"
 PROBERS = ("models/pointmass-n6", "models/mjx-wheels-n6", "models/mjx-wheels-n6-fitted")
 BASELINE = "models/pointmass-n6"  # whose gap the others close
 PAIRED_WITH = "models/mjx-wheels-n6"  # the shipped wheels prober
-BLOCK = re.compile(r"(<!-- BEGIN closed-loop -->\n).*?(<!-- END closed-loop -->)", re.S)
 
 
 def _relative(path: Path) -> str:
@@ -101,13 +96,11 @@ def table(records: list[tuple[str, dict]], runs: Path = RUNS) -> str:
         lines += [f"The lab of `reference.hidden_seed={seed}`, deployed loop:", "",
                   "| prober | own model, deployed | the lab | gap | of the point-mass gap closed | "
                   "against the shipped wheels prober |", "| --- | --- | --- | --- | --- | --- |"]
-        gaps: dict[str, float] = {}
+        own_cells = {prober: own_cell(prober, found, runs) for prober in PROBERS}
+        gaps = {prober: own[0]["accuracy"] - labs[(seed, prober)][0]["accuracy"]
+                for prober, own in own_cells.items() if own is not None and (seed, prober) in labs}
         for prober in PROBERS:
-            lab, own = labs.get((seed, prober)), own_cell(prober, found, runs)
-            if lab is not None and own is not None:
-                gaps[prober] = own[0]["accuracy"] - lab[0]["accuracy"]
-        for prober in PROBERS:
-            lab, own = labs.get((seed, prober)), own_cell(prober, found, runs)
+            lab, own = labs.get((seed, prober)), own_cells[prober]
             if lab is None:
                 continue
             rec, hits, path = lab
@@ -131,25 +124,11 @@ def table(records: list[tuple[str, dict]], runs: Path = RUNS) -> str:
                           f"p = {stats.mcnemar_exact(only_here, only_there):.2g}")
             lines.append(f"| `{prober}` | {own_txt} | {lab_txt} | {gap_txt} | {closed} | {paired} |")
         lines.append("")
-    lines += [f"[{k}] {path}" + ("  " if k < len(sources) else "") for k, path in enumerate(sources, 1)]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + transfer_table.footnotes(sources)) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--check", action="store_true",
-                   help="exit 1 if the doc's table is not what the records give")
-    args = p.parse_args(argv)
-    text = DOC.read_text()
-    if not BLOCK.search(text):
-        print(f"{DOC.relative_to(ROOT)}: no <!-- BEGIN closed-loop --> ... <!-- END closed-loop --> block",
-              file=sys.stderr)
-        return 2
-    new = BLOCK.sub(lambda m: m.group(1) + table(layout.walk(ROOT)) + m.group(2), text)
-    if args.check:
-        return 0 if new == text else 1
-    DOC.write_text(new)
-    return 0
+    return transfer_table.rewrite_block("closed-loop", table, argv, __doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

@@ -28,7 +28,6 @@ from mjx_isli.records import layout  # noqa: E402
 DOC = ROOT / "docs" / "REFERENCE_ROBOT.md"
 PROBERS = ("oracle", "models/pointmass-n6", "models/mjx-n6", "models/mjx-wheels-n6")  # the issue's four
 CONDITIONS = ("nominal", "deployed")
-BLOCK = re.compile(r"(<!-- BEGIN transfer -->\n).*?(<!-- END transfer -->)", re.S)
 
 
 def training_model(prober: str) -> tuple[str, str | None] | None:
@@ -129,25 +128,37 @@ def table(records: list[tuple[str, dict]]) -> str:
         trained = "-" if own is None else own[0] + (f" ({own[1]})" if own[1] else "")
         lines.append(f"| `{prober}` | {trained} | " + " | ".join(own_cells + ref_cells) + " |")
     lines.append("")
-    lines += [f"[{k}] {path}" + ("  " if k < len(sources) else "") for k, path in enumerate(sources, 1)]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + footnotes(sources)) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def footnotes(sources: list[str]) -> list[str]:
+    """The numbered source lines under a table, each but the last ending in a markdown line break."""
+    return [f"[{k}] {path}" + ("  " if k < len(sources) else "") for k, path in enumerate(sources, 1)]
+
+
+def rewrite_block(name: str, make_table, argv: list[str] | None, description: str) -> int:
+    """A table script's command line: rewrite the block between ``<!-- BEGIN name -->`` and ``<!-- END
+    name -->`` of docs/REFERENCE_ROBOT.md with ``make_table(layout.walk(ROOT))``, or with ``--check`` exit
+    1, changing nothing, if it differs; exit 2 where the doc has no such block."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--check", action="store_true",
                    help="exit 1 if the doc's table is not what the records give")
     args = p.parse_args(argv)
+    block = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
     text = DOC.read_text()
-    if not BLOCK.search(text):
-        print(f"{DOC.relative_to(ROOT)}: no <!-- BEGIN transfer --> ... <!-- END transfer --> block",
+    if not block.search(text):
+        print(f"{DOC.relative_to(ROOT)}: no <!-- BEGIN {name} --> ... <!-- END {name} --> block",
               file=sys.stderr)
         return 2
-    new = BLOCK.sub(lambda m: m.group(1) + table(layout.walk(ROOT)) + m.group(2), text)
+    new = block.sub(lambda m: m.group(1) + make_table(layout.walk(ROOT)) + m.group(2), text)
     if args.check:
         return 0 if new == text else 1
     DOC.write_text(new)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return rewrite_block("transfer", table, argv, __doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":
