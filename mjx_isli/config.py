@@ -195,6 +195,16 @@ class WheelsConfig:
     # the swarm's 0.5 m/s^2 clip, 0.045 m/s forward), so that only a blocked or slowed robot meets it
     integer_duties: bool = True  # True: the SDK's whole-number duties (its resolution, 1% of full speed);
     # False: continuous duties, the ideal chain (for validation, and to measure what resolution costs)
+    deadband: float = 0.0  # duty units (of 100): a motor whose |duty| is below this does not drive (the
+    # driver's minimum pulse and the motor's start voltage), as the reference robot's motors
+    # (reference.deadband; small DC gearmotors on PWM drivers start at 5-20% duty). 0 here: the shipped
+    # probers trained without it; a fit (isli fit --params deadband) or randomise.deadband sets it
+    static_friction: float = 0.0  # N m, Coulomb friction of each wheel joint (gearbox stiction: a load
+    # the motor must overcome; physics/wheels.py stiction_torque), as the reference robot's
+    # (reference.static_friction, 0.002 nominal: 2% of the stall torque). It costs a constant wheel speed,
+    # the friction over the servo's gain (0.010 m/s of rim speed at 0.002 N m), which the proportional
+    # drive cannot make up; the reference robot loses about 0.015 m/s at every commanded speed
+    # (docs/MECANUM.md). 0 here, as deadband
 
 
 @dataclasses.dataclass(frozen=True)
@@ -262,6 +272,10 @@ class RandomiseConfig:
     # direction; e.g. [0.005, 0.05]
     stall_torque: tuple[float, float] | None = None  # N m, wheels only: every motor's stall torque; e.g.
     # [0.05, 0.2]
+    deadband: tuple[float, float] | None = None  # duty units, wheels only: every motor's deadband; e.g.
+    # [0, 15]
+    static_friction: tuple[float, float] | None = None  # N m, wheels only: every wheel joint's friction
+    # loss (gearbox stiction); e.g. [0, 0.006]
     # The loop's fields (LoopConfig, any backend), drawn per episode in the same way; an integer field's
     # draw is uniform over the whole numbers of its range, both ends included
     control_period: tuple[float, float] | None = None  # control steps; e.g. [1, 2] (20 Hz or 10 Hz)
@@ -574,6 +588,11 @@ def _validate_mjx(cfg: ScenarioConfig) -> None:
                f">= {WHEELS_MIN_GRIP_RATIO:g} x mjx.wheels.roller_friction={m.wheels.roller_friction:g} on "
                "the wheels robot (below it the rollers' drag stalls mecanum drive: docs/MECANUM.md)",
                m.floor_friction)
+    stiction = cfg.randomise.static_friction
+    if stiction is not None and _finite(stiction[-1]):
+        _check(stiction[-1] * m.wheels.sim_dt <= MAX_STICTION_IMPULSE, "randomise.static_friction",
+               f"a range up to {MAX_STICTION_IMPULSE:g} N m s / mjx.wheels.sim_dt={m.wheels.sim_dt} (the "
+               "explicit friction torque's stability)", list(stiction))
     if m.robot != "wheels":
         for name in WHEEL_AXES:
             _check(getattr(cfg.randomise, name) is None, f"randomise.{name}",
@@ -581,6 +600,10 @@ def _validate_mjx(cfg: ScenarioConfig) -> None:
                    getattr(cfg.randomise, name))
 
 
+MAX_STICTION_IMPULSE = 1.1e-4  # N m s, the wheels robot's gearbox friction times its physics step at most:
+# the explicit, regularised torque is stable below 2 x STICTION_SLIP (0.5 rad/s) x the wheel's inertia
+# (1.17e-4 kg m^2 with the rotor's, from the compiled model) = 1.17e-4 N m s (physics/wheels.py), rounded
+# down: 0.011 N m at sim_dt 0.01 s, past reference.static_friction_range's 0.006
 WHEELS_MIN_GRIP_RATIO = 2.0  # floor friction / roller friction below which the wheels robot's mecanum
 # drive stalls; chosen by measurement (docs/MECANUM.md, "Where mecanum drive stops";
 # results/validate_wheels/2026-12-25-a7acc22): at a ratio of 2 a 0.3 m/s command keeps 0.77 of its
@@ -603,6 +626,11 @@ def _validate_wheels(w: WheelsConfig, ctrl_dt: float) -> None:
     _check(_finite(w.heading_gain) and w.heading_gain >= 0, "mjx.wheels.heading_gain", "a finite number >= 0",
            w.heading_gain)
     _check(isinstance(w.integer_duties, bool), "mjx.wheels.integer_duties", "true or false", w.integer_duties)
+    _check(_finite(w.deadband) and 0 <= w.deadband < 100, "mjx.wheels.deadband",
+           "a finite number in [0, 100) duty units", w.deadband)
+    _check(_finite(w.static_friction) and 0 <= w.static_friction * w.sim_dt <= MAX_STICTION_IMPULSE,
+           "mjx.wheels.static_friction", f"a finite number >= 0 N m, at most {MAX_STICTION_IMPULSE:g} N m s "
+           f"/ mjx.wheels.sim_dt={w.sim_dt} (the explicit friction torque's stability)", w.static_friction)
     for name in ("solver_iterations", "ls_iterations"):
         v = getattr(w, name)
         _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, f"mjx.wheels.{name}",
@@ -679,8 +707,10 @@ PHYSICAL_AXES = {
     "motor_gain_spread": (0.0, True, 1.0, "per-robot gain drawn from motor_gain x [1 - s, 1 + s]"),
     "roller_friction": (0.0, False, None, "wheels: friction along the rollers' free direction"),
     "stall_torque": (0.0, False, None, "wheels: every motor's stall torque, N m"),
+    "deadband": (0.0, True, 100.0, "wheels: duty units below which a motor does not drive"),
+    "static_friction": (0.0, True, None, "wheels: each wheel joint's Coulomb friction (stiction), N m"),
 }
-WHEEL_AXES = ("roller_friction", "stall_torque")  # the axes only the wheels robot has
+WHEEL_AXES = ("roller_friction", "stall_torque", "deadband", "static_friction")  # the wheels robot's alone
 
 
 MAX_CONTROL_PERIOD = 20  # control steps (1 s at ctrl_dt 0.05 s); chosen here: slower loops do not flock

@@ -109,6 +109,21 @@ def test_standard_errors_fall_back_to_differences_where_the_derivatives_are_nan(
     assert errors[0] == pytest.approx(expected, rel=1e-2) and errors[1] == float("inf")
 
 
+def test_a_log_is_cut_where_every_robot_rested_long_enough():
+    """Pieces start at 0 and where the velocity command leaves zero after REST_STEPS at zero for every
+    robot; a shorter rest, or one robot still commanded, does not cut."""
+    dt, rest = 0.05, sysid.REST_STEPS
+    v = np.zeros((60, 2, 2))
+    v[0:5, 0] = 0.1                      # robot 0 moves, then all rest for `rest` steps
+    v[5 + rest:10 + rest, 1] = -0.2      # robot 1 moves: a cut at 5 + rest
+    v[10 + rest + rest - 1:, 0] = 0.1    # after one step too few at rest: no cut
+    accel = np.diff(v, axis=0, prepend=0.0) / dt
+    assert sysid.rest_segments(accel, dt) == [(0, 5 + rest), (5 + rest, 60)]
+    assert sysid.rest_segments(accel, dt, rest=rest - 1) == [(0, 5 + rest), (5 + rest, 19 + 2 * rest - 10),
+                                                             (19 + 2 * rest - 10, 60)]
+    assert sysid.rest_segments(np.zeros((7, 1, 2)), dt) == [(0, 7)]
+
+
 def test_the_excitation_holds_each_block_then_its_negative_within_the_bound():
     cmd = sysid.excitation(3, 45, 2.0, seed=1, hold_steps=5)
     assert cmd.shape == (45, 3, 2)

@@ -31,6 +31,16 @@ def test_ranges_are_sigmas_of_error_at_least_five_percent_and_bounds_where_unexc
         fitted.overrides(FIT, sigmas=0.0)
 
 
+def test_a_deadband_becomes_its_whole_duty_and_per_robot_gains_a_spread():
+    fit = dict(FIT, parameters=[*FIT["parameters"], "deadband"], fitted=dict(FIT["fitted"], deadband=9),
+               per_robot={"motor_gain": [1.0, 1.1, 1.21], "standard_error": [0.01, 0.01, 0.01]})
+    out = fitted.overrides(fit)
+    assert out["randomise.deadband"] == [8.0, 9.0]  # every value in it switches off duties below 9
+    assert out["randomise.motor_gain_spread"] == pytest.approx([0.0, 0.1])  # 1.0 and 1.21 about 1.1
+    assert fitted.overrides(dict(fit, fitted=dict(fit["fitted"], deadband=0)))["randomise.deadband"] == [0, 0]
+    assert "randomise.motor_gain_spread" not in fitted.overrides(FIT)
+
+
 def test_a_bad_fit_file_is_named(tmp_path):
     with pytest.raises(ValueError, match="cannot be read"):
         fitted.load_fit(str(tmp_path / "absent.json"))

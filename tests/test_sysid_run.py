@@ -8,15 +8,18 @@ from mjx_isli.config import default_config
 from mjx_isli.evaluation import sysid, sysid_run
 
 
-def test_the_program_reverses_each_block_within_the_speed():
-    rc = sysid_run.RunConfig(robots=3, steps=95, hold_steps=5)
+def test_the_program_reverses_each_block_then_rests_within_the_speed():
+    rc = sysid_run.RunConfig(robots=3, steps=95, hold_steps=5, rest_steps=9)
     v = sysid_run.velocity_program(rc)
     assert v.shape == (95, 3, 2)
-    speed = np.linalg.norm(v, axis=-1)
+    moving = np.r_[0:10, 19:29, 38:48, 57:67, 76:86]
+    speed = np.linalg.norm(v[moving], axis=-1)
     assert np.all(speed <= rc.max_speed + 1e-12) and np.all(speed >= 0.3 * rc.max_speed - 1e-12)
     assert np.array_equal(v[5:10], -v[0:5]) and np.array_equal(v[0], v[4])  # held, then reversed
-    assert not np.array_equal(v[10], v[0])  # a new velocity each pair of blocks
+    assert np.all(v[10:19] == 0) and not np.array_equal(v[19], v[0])  # a rest, then a new velocity
     assert np.array_equal(v, sysid_run.velocity_program(rc))  # the seed decides it
+    accel = np.diff(v, axis=0, prepend=0.0) / 0.05
+    assert sysid.rest_segments(accel, 0.05) == [(0, 19), (19, 38), (38, 57), (57, 76), (76, 95)]
 
 
 def test_the_hidden_latency_is_the_seeds_and_in_range():
@@ -60,7 +63,7 @@ def test_a_recorded_run_reads_back_as_setpoint_steps_and_delayed_motion(tmp_path
     assert run["positions"].shape == (20, 3, 2) and run["yaw"].shape == (20, 3)
     assert np.allclose(run["positions"][0], sysid_run.starts(3), atol=1e-6)
     assert np.allclose(run["positions"][2], run["positions"][0], atol=1e-4)  # the command is 2 steps away
-    assert np.max(np.abs(run["positions"][-1] - run["positions"][0])) > 0.01  # then the robots drive
+    assert np.max(np.abs(run["positions"] - run["positions"][0])) > 0.01  # then the robots drive
     sysid_run.write(str(tmp_path / "bag"), run)
     log = sysid.read_log(str(tmp_path / "bag"), cfg.episode.ctrl_dt, cfg.arena,
                          command_topic=sysid_run.COMMAND_TOPIC)

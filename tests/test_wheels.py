@@ -145,6 +145,32 @@ def test_params_reach_each_robot_world():
     np.testing.assert_allclose(models.actuator_biasprm[:, 0, 2], -kv, rtol=1e-6)
 
 
+def test_duties_below_the_deadband_drive_nothing():
+    """As the reference robot's motors (reference.controls): |duty| below the deadband gives no setpoint,
+    at and above it the gain times the duty's share of the no-load speed."""
+    be = WheelsBackend(default_config(N, **{"mjx.robot": "wheels"}))
+    duty = jnp.asarray([[4.0, -5.0, 9.0, -30.0]] * K)
+    p = be.default_params().replace(motor_gain=jnp.asarray([1.0, 0.5, 1.0]))
+    expected = np.asarray(p.motor_gain)[:, None] * np.asarray(duty) / 100 * be.no_load_speed
+    np.testing.assert_allclose(be.duty_setpoints(duty, p), expected, rtol=1e-6)  # deadband 0: all drive
+    live = np.asarray(be.duty_setpoints(duty, p.replace(deadband=jnp.float32(5.0))))
+    assert np.all(live[:, 0] == 0) and np.all(live[:, 1:] != 0)  # 4 is off, -5 (the deadband) drives
+    assert np.all(np.asarray(be.duty_setpoints(duty, p.replace(deadband=jnp.float32(31.0)))) == 0)
+
+
+def test_gearbox_stiction_is_coulomb_friction_against_the_wheels_turn():
+    from mjx_isli.physics.wheels import STICTION_SLIP, stiction_torque
+
+    w = jnp.asarray([-10.0, -STICTION_SLIP, 0.0, 1.5, 10.0])
+    t = np.asarray(stiction_torque(w, jnp.float32(0.002)))
+    assert np.all(np.sign(t) == -np.sign(np.asarray(w)))  # against the turn, none at rest
+    np.testing.assert_allclose(t[[0, 4]], [0.002, -0.002], rtol=2e-3)  # the full friction when turning
+    np.testing.assert_allclose(t[1], 0.002 / np.sqrt(2), rtol=1e-6)  # regularised below the slip speed
+    assert np.all(np.asarray(stiction_torque(w, jnp.float32(0.0))) == 0)
+    with pytest.raises(ValueError, match="mjx.wheels.static_friction"):
+        default_config(N, **{"mjx.robot": "wheels", "mjx.wheels.static_friction": 0.02})
+
+
 def test_segment_closest_points_hand_cases():
     p, q = segment_closest_points(jnp.array([0.0, 0.0]), jnp.array([1.0, 0.0]),
                                   jnp.array([0.5, 1.0]), jnp.array([0.0, 1.0]))  # a T: closest at (0.5, 0)

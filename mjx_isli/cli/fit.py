@@ -34,8 +34,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         f"{', '.join(sysid.WHEELS_ONLY)})")
     p.add_argument("--bounds", action="append", metavar="NAME=LO,HI",
                    help="a parameter's search bounds (default: " + "; ".join(
-                       f"{k} {lo:g}-{hi:g}" for k, ((lo, hi), _) in sysid.CONTINUOUS.items())
-                        + f"; latency 0-{sysid.MAX_FIT_LATENCY})")
+                       f"{k} {lo:g}-{hi:g}"
+                       for k, ((lo, hi), _) in {**sysid.CONTINUOUS, **sysid.INTEGER}.items()) + ")")
+    p.add_argument("--per-robot-gain", action="store_true",
+                   help="fit each robot's motor gain (a lab's robots run on their own batteries); the "
+                        "result's motor_gain is their mean, per_robot lists them")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="a scenario field, e.g. --set mjx.robot=wheels (arena, control and physics steps)")
     p.add_argument("--popsize", type=int, default=16, help="differential evolution's population factor")
@@ -68,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = from_dict(parse_overrides(args.set))
     names = sysid.check_names([n.strip() for n in args.params.split(",") if n.strip()], cfg.mjx.robot)
+    if args.per_robot_gain and "motor_gain" not in names:
+        raise ValueError("--per-robot-gain needs motor_gain among --params")
     bounds = parse_bounds(args.bounds)
     check_out(args.out, "file")
     log = sysid.read_log(args.log, cfg.episode.ctrl_dt, cfg.arena, args.pose_topic, args.command_topic,
@@ -76,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     note = sysid.uncommanded_note(args.log, log)
     if note:
         print(note, file=text)
-    result = sysid.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter)  # finite, or refused
+    result = sysid.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter,
+                       args.per_robot_gain)  # finite, or refused
     result.update(log=os.path.basename(os.path.normpath(args.log)), log_robots=log["robots"].tolist(),
                   overrides=list(args.set or []), **creation_record(args))
     print(sysid.format_result(result), file=text)

@@ -7,12 +7,14 @@ becomes the range ``randomise.X = [v - h, v + h]`` around its fitted value v, wi
     h = max(sigmas x standard error, MIN_RELATIVE_HALF_WIDTH x |v|)
 
 A parameter the log did not excite (``not_excited``, an infinite standard error) is drawn over its whole
-search bounds: the fit says nothing of it. The latency, fitted in whole control steps, becomes the loop's
-actuation delay ``loop.act_latency`` (the fit's latency is the delay between a logged command and the
-motion it causes, which is what ``loop.act_latency`` adds in the env). The fit's robot model
-(``mjx.robot``) comes along, so that a wheels fit trains the wheels robot. Nothing else of the fit's
-scenario is carried: its ``--set`` overrides describe how the log was simulated (arena, solver), not the
-task to train.
+search bounds: the fit says nothing of it. A fitted deadband D (whole duty units) becomes the range [D - 1,
+D]: every value in it switches off the same whole-number duties (evaluation/sysid.py). A fit of each robot's
+gain (``per_robot``) also gives ``randomise.motor_gain_spread = [0, s]``, s the largest relative distance of a
+robot's gain from their mean. The latency, fitted in whole control steps, becomes the loop's actuation delay
+``loop.act_latency`` (the fit's latency is the delay between a logged command and the motion it causes, which
+is what ``loop.act_latency`` adds in the env). The fit's robot model (``mjx.robot``) comes along, so that a
+wheels fit trains the wheels robot. Nothing else of the fit's scenario is carried: its ``--set`` overrides
+describe how the log was simulated (arena, solver), not the task to train.
 
 Why a floor on the half-width: a fit's standard error is the formal error of the reduced model's
 parameters given the log, and it shrinks with the log's length; the reduced model differs from the
@@ -31,7 +33,7 @@ from mjx_isli.evaluation import sysid
 
 SIGMAS = 2.0  # standard errors on each side of the fitted value; chosen here (a Gaussian's 95% interval)
 MIN_RELATIVE_HALF_WIDTH = 0.05  # of the fitted value; chosen here (module docstring)
-RANDOMISED = tuple(sysid.CONTINUOUS)  # the fit's continuous parameters, each a field of
+RANDOMISED = (*sysid.CONTINUOUS, "deadband")  # the fit's parameters that become ranges, each a field of
 # config.RandomiseConfig
 
 
@@ -78,6 +80,12 @@ def overrides(fit: dict[str, Any], sigmas: float = SIGMAS) -> dict[str, Any]:
         if name == "latency":
             out["loop.act_latency"] = int(value)
             continue
+        if name == "deadband":
+            out["randomise.deadband"] = [float(max(value - 1, 0)), float(value)]
+            continue
+        if name == "motor_gain" and "per_robot" in fit:  # the robots' own gains: their spread as well
+            gains = fit["per_robot"]["motor_gain"]
+            out["randomise.motor_gain_spread"] = [0.0, max(abs(g / value - 1) for g in gains)]
         h = half_width(fit, name, sigmas)
         lo, hi = fit["bounds"][name] if h is None else (max(value - h, 0.0), value + h)
         out[f"randomise.{name}"] = [float(lo), float(hi)]

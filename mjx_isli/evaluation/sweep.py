@@ -13,6 +13,8 @@ same as the ranges that ``--set randomise.NAME=[lo,hi]`` draws per episode in tr
     motor_gain_spread   the same for each robot's motor gain
     roller_friction     wheels only: friction along the rollers' free direction
     stall_torque        wheels only: every motor's stall torque, N m
+    deadband            wheels only: the duty (of 100) below which a motor does not drive
+    static_friction     wheels only: every wheel joint's Coulomb friction (gearbox stiction), N m
 
 The real-robot loop's fields (config.LOOP_AXES, docs/LOOP.md) are axes too, on either backend:
 ``--axis obs_latency=0,1,2 --axis position_noise=0,0.01,0.02``. A loop point changes the env's program,
@@ -20,15 +22,15 @@ so each combination of loop values compiles its own evaluation, over the same ep
 points under it are batched as above.
 
 An axis not given stays at the scenario's value (``mjx.floor_friction``, ``mjx.robot_mass``, gain 1, no
-spread, ``mjx.wheels.roller_friction``, ``mjx.wheels.stall_torque``); the grid is the Cartesian product
-of the axes, in the order given. Every point runs the same episodes (common random numbers): episode i
-has the same initial positions and leader, and the same per-robot draws in [-1, 1] behind the spreads, at
-every point, so two points differ only in physics and their accuracies are compared pairwise (the exact
-McNemar test against the nominal point, the one at every scenario value, where the grid holds it). A
-sampled prober's action noise is not shared between points, and no trajectory is shared bit for bit with
-a run of another batch shape: float32 rounding differs with the shape and the dynamics amplify it over an
-episode (docs/MECANUM.md). The point-mass backend has no physical parameter (eqs 1-2 exactly); a prober
-trained on it is swept on MJX with ``--transfer``.
+spread, ``mjx.wheels.roller_friction``, ``mjx.wheels.stall_torque``, ``mjx.wheels.deadband``); the grid is the
+Cartesian product of the axes, in the order given. Every point runs the same episodes (common random numbers):
+episode i has the same initial positions and leader, and the same per-robot draws in [-1, 1] behind the
+spreads, at every point, so two points differ only in physics and their accuracies are compared pairwise (the
+exact McNemar test against the nominal point, the one at every scenario value, where the grid holds it). A
+sampled prober's action noise is not shared between points, and no trajectory is shared bit for bit with a run
+of another batch shape: float32 rounding differs with the shape and the dynamics amplify it over an episode
+(docs/MECANUM.md). The point-mass backend has no physical parameter (eqs 1-2 exactly); a prober trained on it
+is swept on MJX with ``--transfer``.
 
 All points run in as few batched calls as ``--max-batch`` envs allow (``max_batch // episodes`` points a
 call, the last call padded with its last point, so one compile serves them all), each call sharded over
@@ -92,6 +94,8 @@ def nominal_values(cfg) -> dict[str, float]:
             "motor_gain": 1.0, "mass_spread": 0.0, "motor_gain_spread": 0.0,
             "roller_friction": float(cfg.mjx.wheels.roller_friction),
             "stall_torque": float(cfg.mjx.wheels.stall_torque),
+            "deadband": float(cfg.mjx.wheels.deadband),
+            "static_friction": float(cfg.mjx.wheels.static_friction),
             **{name: float(getattr(cfg.loop, name)) for name in LOOP_AXES}}
 
 
@@ -132,7 +136,8 @@ def point_params(points: list[dict[str, float]], draws: np.ndarray):
 
     return MjxParams(floor_friction=per_env("floor_friction"), mass=mass.astype(np.float32),
                      motor_gain=gain.astype(np.float32), roller_friction=per_env("roller_friction"),
-                     stall_torque=stall.astype(np.float32))
+                     stall_torque=stall.astype(np.float32), deadband=per_env("deadband"),
+                     static_friction=per_env("static_friction"))
 
 
 def plan(n_points: int, episodes: int, max_batch: int) -> tuple[int, int]:

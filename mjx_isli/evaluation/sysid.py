@@ -7,17 +7,22 @@ into motion (docs/MECANUM.md). The robots start at rest at the first fixes. The 
 robots (``mjx.robot`` planar or wheels, in the scenario's arena) under the logged commands and minimises
 the mean squared distance between simulated and logged positions over the chosen parameters:
 
-    floor_friction, mass, motor_gain, roller_friction, stall_torque   continuous, every robot alike
+    floor_friction, mass, motor_gain, roller_friction, stall_torque,  continuous, every robot alike
+    static_friction
+    deadband                                                           whole duty units (wheels robot)
     latency                                                            whole control steps of actuation
 
-Search: scipy's differential evolution (Storn and Price 1997; ``scipy.optimize.differential_evolution``)
-over the bounds, with the latency an integer dimension (``integrality``) and each generation's population
-simulated in one vmapped call (``vectorized=True``). Derivative-free, because the latency is discrete and
-the loss of a friction that never binds is flat. Then, at the optimum with the latency fixed, MJX's
-differentiability gives each continuous parameter's standard error: the Gauss-Newton covariance
-s^2 (J^T J)^-1 of the residuals (J by ``jax.jacfwd`` through the simulation), s^2 the residual variance;
-a parameter the log does not excite shows as a large or infinite error (a friction whose traction limit
-the commands never reach), which is how the fit says what the log cannot tell.
+The deadband is searched in whole duty units because the SDK's duties are whole numbers: a deadband D
+switches off the same duties as every value in (D - 1, D], so the log can tell D and no finer.
+
+Search: scipy's differential evolution (Storn and Price 1997; ``scipy.optimize.differential_evolution``) over
+the bounds, with the latency and the deadband integer dimensions (``integrality``) and each generation's
+population simulated in one vmapped call (``vectorized=True``). Derivative-free, because the latency is
+discrete and the loss of a friction that never binds is flat. Then, at the optimum with the integers fixed,
+MJX's differentiability gives each continuous parameter's standard error: the Gauss-Newton covariance s^2 (J^T
+J)^-1 of the residuals (J by ``jax.jacfwd`` through the simulation), s^2 the residual variance; a parameter
+the log does not excite shows as a large or infinite error (a friction whose traction limit the commands never
+reach), which is how the fit says what the log cannot tell.
 
 Log files: NPZ with arrays ``t`` (T,), ``positions`` (T, R, 2) and ``commands`` (T, R, 2); or CSV with
 the header ``t,robot,x,y,ax,ay`` and one row per time and robot (``write_log`` writes both forms); or a
@@ -56,10 +61,15 @@ CONTINUOUS = {  # name -> (default search bounds, unit): bounds chosen here, aro
     "motor_gain": ((0.5, 1.5), ""),
     "roller_friction": ((0.002, 0.1), ""),
     "stall_torque": ((0.02, 0.4), "N m"),
+    "static_friction": ((0.0, 0.01), "N m"),  # past reference.static_friction_range's 0.006
 }
-WHEELS_ONLY = ("roller_friction", "stall_torque")
 MAX_FIT_LATENCY = 5  # control steps searched for the latency; chosen here (0.25 s at ctrl_dt 0.05 s)
-PARAMETERS = (*CONTINUOUS, "latency")
+INTEGER = {  # name -> (default search bounds, unit): searched in whole numbers, no standard error
+    "deadband": ((0, 25), "duty units"),  # chosen here: past reference.deadband_range's 15
+    "latency": ((0, MAX_FIT_LATENCY), "control steps"),
+}
+WHEELS_ONLY = ("roller_friction", "stall_torque", "static_friction", "deadband")
+PARAMETERS = (*CONTINUOUS, *INTEGER)
 CSV_COLUMNS = ("t", "robot", "x", "y", "ax", "ay")
 LOG_ARENA_MARGIN = 0.3  # m, how far outside the arena's walls a logged position may lie; chosen here, as
 # the served node's (deploy/serve.py ARENA_MARGIN): a robot's centre stays 0.1 m inside a wall and motion
@@ -287,11 +297,20 @@ class Simulator:
         self.parked = jnp.asarray(corners[:self.n_sim - n_robots], jnp.float32)
 
     def params(self, values: dict[str, jax.Array]):
-        """MjxParams with ``values`` (one scalar each, every robot alike) over the nominal ones."""
+        """MjxParams with ``values`` over the nominal ones: a scalar is every robot's value; a per-robot
+        field may also be (R,), the log's robots' own values (the parked robots keep the nominal one)."""
         base = self.backend.default_params()
         per_robot = {"mass", "motor_gain", "stall_torque"}
-        return base.replace(**{k: jnp.full((self.n_sim,), v, jnp.float32) if k in per_robot
-                               else jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+        def field(k: str, v: jax.Array) -> jax.Array:
+            v = jnp.asarray(v, jnp.float32)
+            if k not in per_robot:
+                return v
+            if v.ndim == 0:
+                return jnp.full((self.n_sim,), v, jnp.float32)
+            return getattr(base, k).at[:self.n_robots].set(v)
+
+        return base.replace(**{k: field(k, v) for k, v in values.items()})
 
     def run(self, pos0: jax.Array, commands: jax.Array, values: dict[str, jax.Array],
             latency: jax.Array) -> jax.Array:
@@ -310,29 +329,81 @@ class Simulator:
         return jnp.concatenate([pos0[None], track], axis=0)
 
 
+REST_STEPS = MAX_FIT_LATENCY + 3  # control steps of zero velocity command after which every robot is at
+# rest: the longest delay searched, then 0.15 s for the robots to stop (the wheels robot stops from
+# 0.3 m/s within 0.1 s at the nominal stall torque, docs/MECANUM.md); chosen here
+IDLE_SPEED = 1e-6  # m/s, a velocity command below this is zero (the integral of a velocity log's
+# differences recovers it to float rounding)
+
+
+def rest_segments(commands: np.ndarray, ctrl_dt: float, rest: int = REST_STEPS) -> list[tuple[int, int]]:
+    """The log's pieces [start, stop) (control steps) between rests: a piece starts at 0 and at every step
+    where the robots' velocity command (the zero-order-hold integral of ``commands`` (T, R, 2), m/s^2,
+    from rest) leaves zero after at least ``rest`` steps at zero for every robot. Each piece starts with
+    every robot at rest and no command in flight (for any latency up to ``rest``), so it can be simulated
+    from its own first fixes. A log without such rests is one piece."""
+    v = np.cumsum(np.asarray(commands, np.float64) * ctrl_dt, axis=0)
+    idle = np.all(np.linalg.norm(v, axis=-1) < IDLE_SPEED, axis=1)  # (T,)
+    run = np.zeros(len(idle), int)  # idle steps in a row, ending at each step
+    for k, i in enumerate(idle):
+        run[k] = (run[k - 1] + 1 if k else 1) if i else 0
+    starts = [0] + [k for k in range(1, len(idle)) if not idle[k] and run[k - 1] >= rest]
+    return list(zip(starts, starts[1:] + [len(idle)], strict=True))
+
+
 def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
         bounds: dict[str, tuple[float, float]] | None = None, seed: int = 0, popsize: int = 16,
-        maxiter: int = 30) -> dict[str, Any]:
+        maxiter: int = 30, per_robot_gain: bool = False) -> dict[str, Any]:
     """Fit ``names`` (``check_names``) to ``log`` (``read_log``); the others keep the scenario's values.
     Returns the fitted values, each continuous one's standard error, the root-mean-square position error
-    at the fit and at the scenario's nominal values, and the search's settings."""
+    at the fit and at the scenario's nominal values, and the search's settings.
+
+    The log is cut at its rests (``rest_segments``) and every piece simulated from its own first fixes,
+    the pieces in one batch. ``per_robot_gain``: each robot's motor gain is its own parameter (a lab's
+    robots run on their own batteries); ``fitted.motor_gain`` is then their mean, with its standard
+    error, and ``per_robot.motor_gain`` lists them."""
     from scipy.optimize import differential_evolution
 
     names = check_names(names, cfg.mjx.robot)
-    bounds = {**{k: v[0] for k, v in CONTINUOUS.items()}, "latency": (0, MAX_FIT_LATENCY), **(bounds or {})}
-    pos = jnp.asarray(log["positions"], jnp.float32)
-    cmd = jnp.asarray(log["commands"], jnp.float32)
-    sim = Simulator(cfg, pos.shape[1], pos.shape[0])
-    continuous = [n for n in names if n != "latency"]
+    if per_robot_gain and "motor_gain" not in names:
+        raise ValueError("--per-robot-gain needs motor_gain among --params")
+    bounds = {**{k: v[0] for k, v in {**CONTINUOUS, **INTEGER}.items()}, **(bounds or {})}
+    positions, commands = np.asarray(log["positions"], np.float64), np.asarray(log["commands"], np.float64)
+    n_robots = positions.shape[1]
+    pieces = rest_segments(commands, cfg.episode.ctrl_dt)
+    length = max(stop - start for start, stop in pieces)
+
+    def padded(x: np.ndarray) -> jax.Array:  # (pieces, length, R, 2), zeros past each piece's end
+        out = np.zeros((len(pieces), length) + x.shape[1:])
+        for i, (start, stop) in enumerate(pieces):
+            out[i, :stop - start] = x[start:stop]
+        return jnp.asarray(out, jnp.float32)
+
+    pos, cmd = padded(positions), padded(commands)
+    valid = np.zeros((len(pieces), length, n_robots, 2), bool)
+    for i, (start, stop) in enumerate(pieces):
+        valid[i, :stop - start] = True
+    valid = np.flatnonzero(valid)  # the residuals that are real fixes, a static index
+    sim = Simulator(cfg, n_robots, length)
+    # the search's dimensions: (name, robot) with robot None for a value every robot shares; the
+    # continuous ones first, the whole-number ones after them
+    dims = [(n, r) for n in names if n not in INTEGER
+            for r in (range(n_robots) if per_robot_gain and n == "motor_gain" else [None])]
+    n_continuous = len(dims)
+    dims += [(n, None) for n in names if n in INTEGER]
 
     def unpack(x: jax.Array) -> tuple[dict[str, jax.Array], jax.Array]:
-        values = {n: x[i] for i, n in enumerate(continuous)}
-        latency = jnp.round(x[len(continuous)]).astype(jnp.int32) if "latency" in names else jnp.int32(0)
+        values: dict[str, jax.Array] = {}
+        for i, (n, r) in enumerate(dims):
+            v = jnp.round(x[i]) if n in INTEGER else x[i]
+            values[n] = v if r is None else values.get(n, jnp.zeros(n_robots)).at[r].set(v)
+        latency = values.pop("latency", jnp.float32(0)).astype(jnp.int32)
         return values, latency
 
     def residuals(x: jax.Array) -> jax.Array:
         values, latency = unpack(x)
-        return (sim.run(pos[0], cmd, values, latency) - pos).reshape(-1)
+        track = jax.vmap(lambda p0, c: sim.run(p0, c, values, latency))(pos[:, 0], cmd)
+        return (track - pos).reshape(-1)[valid]
 
     batch_loss = jax.jit(jax.vmap(lambda x: jnp.mean(residuals(x) ** 2)))
 
@@ -340,28 +411,43 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
         return np.asarray(batch_loss(jnp.asarray(population.T, jnp.float32)), np.float64)
 
     result = differential_evolution(
-        objective, [bounds[n] for n in names], seed=seed, popsize=popsize, maxiter=maxiter, tol=1e-8,
+        objective, [bounds[n] for n, _ in dims], seed=seed, popsize=popsize, maxiter=maxiter, tol=1e-8,
         polish=False, vectorized=True, updating="deferred",
-        integrality=[n == "latency" for n in names])
+        integrality=[n in INTEGER for n, _ in dims])
     best = np.asarray(result.x, np.float64)
-    fitted = {n: (int(round(v)) if n == "latency" else float(v)) for n, v in zip(names, best, strict=True)}
-    standard = list(zip(continuous, _standard_errors(residuals, best, len(continuous)), strict=True))
+    covariance = _covariance(residuals, best, n_continuous)
+    fitted: dict[str, Any] = {}
+    standard: dict[str, float] = {}
+    for n in names:
+        idx = [i for i, (m, _) in enumerate(dims) if m == n]
+        if n in INTEGER:
+            fitted[n] = int(round(best[idx[0]]))
+            continue
+        fitted[n] = float(best[idx].mean())  # one value, or the robots' mean
+        weights = np.full(len(idx), 1.0 / len(idx))
+        standard[n] = float(np.sqrt(weights @ covariance[np.ix_(idx, idx)] @ weights))
     # the nominal parameters as a whole population, the batch shape the search compiled for (scipy's
-    # population: max(5, popsize x parameters)), so that their error costs no second compile
-    nominal = np.array([_nominal(cfg, n) for n in names], np.float64)
-    probe = np.repeat(nominal[:, None], max(5, popsize * len(names)), axis=1)
+    # population: max(5, popsize x dimensions)), so that their error costs no second compile
+    nominal = np.array([_nominal(cfg, n) for n, _ in dims], np.float64)
+    probe = np.repeat(nominal[:, None], max(5, popsize * len(dims)), axis=1)
     rms_nominal = float(np.sqrt(objective(probe)[0]))
     out = {
         "parameters": names, "fitted": fitted,
-        "standard_error": {n: e if math.isfinite(e) else None for n, e in standard},
-        "not_excited": [n for n, e in standard if not math.isfinite(e)],
+        "standard_error": {n: e if math.isfinite(e) else None for n, e in standard.items()},
+        "not_excited": [n for n, e in standard.items() if not math.isfinite(e)],
         "rms_error_m": float(np.sqrt(result.fun)), "rms_error_at_nominal_m": rms_nominal,
         "nominal": {n: _nominal(cfg, n) for n in names}, "bounds": {n: list(bounds[n]) for n in names},
-        "robot": cfg.mjx.robot, "robots": int(pos.shape[1]), "steps": int(pos.shape[0]),
+        "robot": cfg.mjx.robot, "robots": int(n_robots), "steps": int(positions.shape[0]),
+        "pieces": len(pieces),
         "search": {"method": "scipy.optimize.differential_evolution", "popsize": popsize,
                    "maxiter": maxiter, "seed": seed, "evaluations": int(result.nfev),
                    "generations": int(result.nit)},
     }
+    if per_robot_gain:
+        idx = [i for i, (m, _) in enumerate(dims) if m == "motor_gain"]
+        errors = np.sqrt(np.diag(covariance)[idx])
+        out["per_robot"] = {"motor_gain": best[idx].tolist(),
+                            "standard_error": [e if math.isfinite(e) else None for e in errors.tolist()]}
     check_finite(out)
     return out
 
@@ -388,12 +474,18 @@ def _nominal(cfg: ScenarioConfig, name: str) -> float:
 
 
 def _standard_errors(residuals, best: np.ndarray, n_continuous: int) -> list[float]:
-    """Gauss-Newton standard errors of the continuous parameters (the first ``n_continuous`` of ``best``)
-    at the optimum, the latency held: sqrt(diag(s^2 (J^T J)^+)), s^2 = |r|^2 / (m - p); inf for a
-    parameter with a share of J^T J's null space (eigenvalues below 1e-10 of the largest): the log does
-    not excite it, alone or against another one."""
+    """Gauss-Newton standard errors of the continuous parameters (the first ``n_continuous`` of ``best``):
+    the square roots of ``_covariance``'s diagonal."""
+    return [float(np.sqrt(v)) for v in np.diag(_covariance(residuals, best, n_continuous))]
+
+
+def _covariance(residuals, best: np.ndarray, n_continuous: int) -> np.ndarray:
+    """(n_continuous, n_continuous) Gauss-Newton covariance of the continuous parameters (the first
+    ``n_continuous`` of ``best``) at the optimum, the integer ones held: s^2 (J^T J)^+, s^2 = |r|^2 / (m - p);
+    inf in the row and column of a parameter with a share of J^T J's null space (eigenvalues below 1e-10
+    of the largest): the log does not excite it, alone or against another one."""
     if n_continuous == 0:
-        return []
+        return np.zeros((0, 0))
     x = jnp.asarray(best, jnp.float32)
     r = np.asarray(residuals(x), np.float64)
     jac = np.asarray(jax.jit(jax.jacfwd(lambda c: residuals(x.at[:n_continuous].set(c))))(x[:n_continuous]),
@@ -405,9 +497,12 @@ def _standard_errors(residuals, best: np.ndarray, n_continuous: int) -> list[flo
     jtj = jac.T @ jac
     eigval, eigvec = np.linalg.eigh(jtj)
     null = eigval <= (eigval.max() * 1e-10 if eigval.max() > 0 else np.inf)
-    inv_diag = (eigvec[:, ~null] ** 2 / eigval[~null]).sum(axis=1)
+    kept = eigvec[:, ~null]
+    covariance = s2 * (kept / eigval[~null]) @ kept.T
     unexcited = (eigvec[:, null] ** 2).sum(axis=1) > 1e-2
-    return [float("inf") if u else float(np.sqrt(s2 * d)) for d, u in zip(inv_diag, unexcited, strict=True)]
+    covariance[unexcited, :] = np.inf
+    covariance[:, unexcited] = np.inf
+    return covariance
 
 
 FD_RELATIVE_STEP = 0.01  # relative step of the central differences, of max(|x|, FD_MIN_STEP_SCALE);
@@ -417,7 +512,7 @@ FD_MIN_STEP_SCALE = 0.1  # chosen here: 1% of a friction or gain moves positions
 
 def _central_differences(residuals, best: np.ndarray, n_continuous: int) -> np.ndarray:
     """(M, n_continuous) d residuals / d x by central differences, every perturbed point in one vmapped
-    call; the latency (after the continuous parameters) held."""
+    call; the integer parameters (after the continuous ones) held."""
     h = FD_RELATIVE_STEP * np.maximum(np.abs(best[:n_continuous]), FD_MIN_STEP_SCALE)
     points = np.repeat(best[None], 2 * n_continuous, axis=0)
     for i in range(n_continuous):
@@ -449,7 +544,8 @@ def synthetic_log(cfg: ScenarioConfig, truth: dict[str, float], starts: np.ndarr
     n_robots = len(starts)
     sim = Simulator(cfg, n_robots, steps)
     cmd = excitation(n_robots, steps, max_accel, seed)
-    values = {k: jnp.float32(v) for k, v in truth.items() if k != "latency"}
+    values = {k: jnp.float32(v) for k, v in truth.items() if k != "latency"}  # a deadband as it is: the
+    # simulator's comparison |duty| >= D takes any value
     track = jax.jit(sim.run)(jnp.asarray(starts, jnp.float32), jnp.asarray(cmd, jnp.float32), values,
                              jnp.int32(truth.get("latency", 0)))
     rng = np.random.default_rng(seed + 1)
@@ -465,7 +561,7 @@ def format_result(result: dict[str, Any]) -> str:
         se = result["standard_error"].get(n)
         err = (" +- inf (not excited)" if n in result["not_excited"] else "" if se is None
                else f" +- {se:.3g}")
-        unit = CONTINUOUS[n][1] if n in CONTINUOUS else "control steps"
+        unit = {**CONTINUOUS, **INTEGER}[n][1]
         lines.append(f"{n}: {v:.4g}{err} {unit} (nominal {result['nominal'][n]:g})".replace("  ", " "))
     lines.append(f"rms position error {1000 * result['rms_error_m']:.2f} mm "
                  f"(nominal parameters: {1000 * result['rms_error_at_nominal_m']:.2f} mm), "

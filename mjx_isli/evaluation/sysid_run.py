@@ -8,7 +8,11 @@ parameters of ``reference.hidden_seed``, so that the fit can be scored against a
               a block of ``hold_steps`` control steps at a random velocity (uniform direction, norm uniform
               in [0.3, 1] x ``max_speed``), then a block at its negative, so that each robot stays near its
               start and every second block is a full reversal, the manoeuvre in which the motors' stall
-              torque can exceed the floor's traction (what makes friction visible in the motion)
+              torque can exceed the floor's traction (what makes friction visible in the motion); then
+              ``rest_steps`` at rest, every robot at once, so that the fit can cut the run at the rests
+              and simulate each piece from its own start (sysid.rest_segments): a 60 s drive replayed in
+              one piece drifts by centimetres on any model error, and the drift, not the parameters,
+              would dominate the fit
     transport each command reaches its robot ``latency`` control steps after it was sent (stamped), the
               delay a fit should find; drawn with the other hidden values from the seed (``truth``)
     capture   every control step, every robot's pose plus Gaussian noise ``noise`` m per axis
@@ -16,13 +20,14 @@ parameters of ``reference.hidden_seed``, so that the fit can be scored against a
 The bag (``write``) holds one PoseArray (``/mocap/poses``, the motion-capture bridge's form, real yaw)
 and a TwistStamped per robot (``/robot{i}/cmd_vel``, body frame, stamped when sent), the forms that
 records/rosbag.py reads. ``truth`` gives the hidden values the reduced models share: floor friction, the
-motor gain (each robot's mean over its four motors, and their mean), the latency; and the rest of the
-draw for the record.
+motor gain (each robot's mean over its four motors, and their mean), the deadband, the latency; and the
+rest of the draw for the record.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -44,6 +49,8 @@ class RunConfig:
     steps: int = 1200  # control steps (60 s at ctrl_dt 0.05 s)
     max_speed: float = 0.2  # m/s, the program's largest setpoint (the swarm's speed clip, swarm.max_speed)
     hold_steps: int = 10  # control steps a setpoint is held (0.5 s); chosen here: long enough to settle
+    rest_steps: int = 10  # control steps at rest after each reversal (0.5 s); chosen here: past the
+    # longest transport delay drawn (MAX_LATENCY) by sysid.REST_STEPS' margin for the robots to stop
     noise: float = 0.001  # m, motion-capture noise per axis (OptiTrack: sub-millimetre to 1 mm)
     program_seed: int = 0  # seed of the velocity program
 
@@ -56,12 +63,14 @@ def hidden_latency(hidden_seed: int) -> int:
 def velocity_program(rc: RunConfig) -> np.ndarray:
     """(steps, R, 2) m/s, world frame: the setpoints sent (module docstring, program)."""
     rng = np.random.default_rng(rc.program_seed)
-    blocks = -(-rc.steps // (2 * rc.hold_steps))
+    period = 2 * rc.hold_steps + rc.rest_steps
+    blocks = -(-rc.steps // period)
     angle = rng.uniform(0.0, 2 * np.pi, (blocks, rc.robots))
     norm = rng.uniform(0.3, 1.0, (blocks, rc.robots)) * rc.max_speed
-    v = norm[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-    return np.repeat(np.stack([v, -v], axis=1).reshape(2 * blocks, rc.robots, 2), rc.hold_steps,
-                     axis=0)[:rc.steps]
+    v = norm[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)  # (blocks, R, 2)
+    held = np.repeat(np.stack([v, -v], axis=1), rc.hold_steps, axis=1)  # (blocks, 2 hold, R, 2)
+    rest = np.zeros((blocks, rc.rest_steps, rc.robots, 2))
+    return np.concatenate([held, rest], axis=1).reshape(blocks * period, rc.robots, 2)[:rc.steps]
 
 
 def starts(robots: int) -> np.ndarray:
@@ -135,13 +144,23 @@ def write(path: str, run: dict[str, np.ndarray]) -> None:
 
 
 def score(fit: dict[str, Any], hidden: dict[str, Any]) -> dict[str, Any]:
-    """Each fitted parameter against the truth: its relative error (latency: the difference, steps)."""
+    """Each fitted parameter against the truth: its relative error; the latency's difference in control
+    steps; the deadband's in duty units against the whole-number deadband that switches off the same
+    duties as the truth does, ceil(truth) (the SDK's duties are whole numbers: sysid's module docstring)."""
     out = {}
     for name, value in fit["fitted"].items():
         if name == "latency":
             out[name] = {"fitted": value, "truth": hidden[name], "error_steps": value - hidden[name]}
+        elif name == "deadband":
+            equivalent = math.ceil(hidden[name])
+            out[name] = {"fitted": value, "truth": hidden[name], "equivalent_truth": equivalent,
+                         "error_duty": value - equivalent}
         elif name in hidden:
             out[name] = {"fitted": value, "truth": hidden[name],
                          "relative_error": (value - hidden[name]) / hidden[name],
                          "standard_error": fit["standard_error"].get(name)}
+    if "per_robot" in fit:
+        gains, truths = fit["per_robot"]["motor_gain"], hidden["motor_gain_per_robot"]
+        errors = [(g - t) / t for g, t in zip(gains, truths, strict=True)]
+        out["motor_gain_per_robot"] = {"fitted": gains, "truth": truths, "relative_error": errors}
     return out

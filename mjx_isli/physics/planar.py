@@ -37,9 +37,9 @@ from mjx_isli.physics import scene
 class MjxParams:
     """Per-env physical parameters of the MJX robots (the domain-randomisation pytree), both models.
 
-    The planar model reads floor_friction, mass and motor_gain; roller_friction and stall_torque exist
-    on the wheels model only (physics/wheels.py), and config validation refuses to vary them on the
-    planar one.
+    The planar model reads floor_friction, mass and motor_gain; roller_friction, stall_torque, deadband and
+    static_friction exist on the wheels model only (physics/wheels.py), and config validation refuses to vary
+    them on the planar one.
     """
 
     floor_friction: jax.Array  # () float32, wheel-floor sliding friction (wheels: along the rolling one)
@@ -47,6 +47,8 @@ class MjxParams:
     motor_gain: jax.Array  # (N + 1,) float32, actual / commanded drive (1 = nominal motors)
     roller_friction: jax.Array  # () float32, wheels: sliding friction along the rollers' free direction
     stall_torque: jax.Array  # (N + 1,) float32, N m, wheels: each robot's motors' stall torque
+    deadband: jax.Array  # () float32, duty units, wheels: |duty| below it drives nothing
+    static_friction: jax.Array  # () float32, N m, wheels: each wheel joint's friction loss (stiction)
 
 
 def nominal_params(cfg: ScenarioConfig) -> MjxParams:
@@ -58,6 +60,8 @@ def nominal_params(cfg: ScenarioConfig) -> MjxParams:
         motor_gain=jnp.ones((n,), jnp.float32),
         roller_friction=jnp.asarray(m.wheels.roller_friction, jnp.float32),
         stall_torque=jnp.full((n,), m.wheels.stall_torque, jnp.float32),
+        deadband=jnp.asarray(m.wheels.deadband, jnp.float32),
+        static_friction=jnp.asarray(m.wheels.static_friction, jnp.float32),
     )
 
 
@@ -67,7 +71,7 @@ def draw_params(cfg: ScenarioConfig, key: jax.Array) -> MjxParams:
     in [-1, 1], as in ``isli sweep``'s grid points (sweep.point_params)."""
     r, nominal, n = cfg.randomise, nominal_params(cfg), cfg.swarm.n_agents + 1
     keys = jax.random.split(key, 7)  # the planar model's seven draws, as before the wheels fields
-    wheel_keys = jax.random.fold_in(key, 7), jax.random.fold_in(key, 8)  # the wheels model's two more
+    wheel_keys = tuple(jax.random.fold_in(key, i) for i in (7, 8, 9, 10))  # the wheels model's four more
 
     def draw(k: jax.Array, rng: tuple[float, float] | None, value: jax.Array | float) -> jax.Array:
         if rng is None:
@@ -81,9 +85,12 @@ def draw_params(cfg: ScenarioConfig, key: jax.Array) -> MjxParams:
     u_gain = jax.random.uniform(keys[6], (n,), jnp.float32, -1.0, 1.0)
     roller = draw(wheel_keys[0], r.roller_friction, nominal.roller_friction)
     stall = draw(wheel_keys[1], r.stall_torque, cfg.mjx.wheels.stall_torque)
+    deadband = draw(wheel_keys[2], r.deadband, nominal.deadband)
+    stiction = draw(wheel_keys[3], r.static_friction, nominal.static_friction)
     return MjxParams(floor_friction=friction, mass=mass * (1.0 + mass_spread * u_mass),
                      motor_gain=gain * (1.0 + gain_spread * u_gain), roller_friction=roller,
-                     stall_torque=jnp.full((n,), stall, jnp.float32))
+                     stall_torque=jnp.full((n,), stall, jnp.float32), deadband=deadband,
+                     static_friction=stiction)
 
 
 def clip_norm(f: jax.Array, limit: jax.Array) -> jax.Array:

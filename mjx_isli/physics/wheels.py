@@ -14,6 +14,9 @@ Per control step (ctrl_dt) every robot runs the command chain of a real TurboPi:
     body frame         (u, v) = R(-psi) v_cmd, psi the measured heading
     yaw hold           omega = clip(-k_psi wrap(psi), +-omega_max)     (the task never turns a robot)
     SDK mapping        rim speeds, duties int(100 w / w_max) in +-100  (mjx_isli/physics/mecanum.py)
+    deadband           a duty below the motors' deadband (MjxParams.deadband) drives nothing
+    stiction           each wheel joint resists with Coulomb friction f (MjxParams.static_friction),
+                       regularised: -f w / sqrt(w^2 + STICTION_SLIP^2) (``stiction_torque``)
     motors             wheel speed setpoints g duty / 100 w_0, held over the control step; torque
                        kv (w_set - w) within +-g tau_stall, after a first-order lag (physics/scene.py)
 
@@ -32,11 +35,11 @@ period tau = mjx.wheels.bumper_time_constant (stiffness m_red / tau^2, damping 2
 pair's reduced mass) is MuJoCo's default soft-contact response (solref 0.02 1) slowed to three physics
 steps: explicit, it is stable while tau >= 2 sim_dt.
 
-Per-robot parameters (``MjxParams``: mass, motor gain, stall torque; friction per env) are written into
-a per-robot copy of the mjx.Model's affected fields (``robot_models``), batched with vmap. The mass
-changes what mj_setConst derived at compile time (MuJoCo issue 1607); the inverse weights are recomputed
-here exactly as mj_setConst does (``inverse_weights``), from the mass matrix at qpos0, which is affine in
-the chassis mass (its mass, inertia and the wheel sliders' armature, scene.build_robot_world).
+Per-robot parameters (``MjxParams``: mass, motor gain, stall torque; friction and deadband per env) are
+written into a per-robot copy of the mjx.Model's affected fields (``robot_models``), batched with vmap. The
+mass changes what mj_setConst derived at compile time (MuJoCo issue 1607); the inverse weights are recomputed
+here exactly as mj_setConst does (``inverse_weights``), from the mass matrix at qpos0, which is affine in the
+chassis mass (its mass, inertia and the wheel sliders' armature, scene.build_robot_world).
 """
 
 from __future__ import annotations
@@ -54,6 +57,14 @@ from mjx_isli.config import ScenarioConfig
 from mjx_isli.physics import mecanum, scene
 from mjx_isli.physics.planar import MjxParams, draw_params, nominal_params
 
+STICTION_SLIP = 0.5  # rad/s of wheel speed (16 mm/s of rim speed) below which the gearbox's Coulomb
+# friction is regularised to viscous; chosen here: the explicit torque is stable while f dt / (slip I) < 2
+# (f the friction, I the wheel's inertia with the rotor's, 1.2e-4 kg m^2, dt = mjx.wheels.sim_dt), which
+# 0.5 rad/s keeps up to f = 0.012 N m at dt = 0.01 s, twice reference.static_friction_range's top; and at
+# the slowest rim speed the program commands (0.05 m/s, 1.5 rad/s) the friction is 95% of f. Not
+# MuJoCo's dof frictionloss: in MJX (mujoco-mjx 3.17) its rows at the wheels model's 8 Newton
+# iterations changed the robot's speeds by 10-30% even at 1e-9 N m and locked the wheel at exactly 0
+# (measured, docs/MECANUM.md)
 FRICTION_SLIP = 1e-3  # m/s, bumper friction is regularised as mu f_n v_t / sqrt(|v_t|^2 + this^2); chosen
 # here: below the duty resolution (5 mm/s of rim speed), so sliding friction is full at any visible slip
 
@@ -79,6 +90,13 @@ def segment_closest_points(p1: jax.Array, d1: jax.Array, p2: jax.Array, d2: jax.
     s = jnp.where(t < 0, jnp.clip(-c / a, 0, 1), jnp.where(t > 1, jnp.clip((b - c) / a, 0, 1), s))
     t = jnp.clip(t, 0, 1)
     return p1 + s[..., None] * d1, p2 + t[..., None] * d2
+
+
+def stiction_torque(wheel_speed: jax.Array, friction: jax.Array) -> jax.Array:
+    """The gearbox's Coulomb friction on wheels turning at ``wheel_speed`` (..., rad/s): -f w /
+    sqrt(w^2 + STICTION_SLIP^2), N m, f = ``friction`` (N m, broadcast), the reference robot's wheel-joint
+    frictionloss as an explicit, regularised torque (STICTION_SLIP says why)."""
+    return -friction * wheel_speed / jnp.sqrt(wheel_speed * wheel_speed + STICTION_SLIP**2)
 
 
 def bumper_forces(pos: jax.Array, yaw: jax.Array, vel: jax.Array, yaw_rate: jax.Array, mass: jax.Array,
@@ -269,8 +287,10 @@ class WheelsBackend:
         return v_cmd, self.duty_setpoints(duty, params), duty
 
     def duty_setpoints(self, duty: jax.Array, params: MjxParams) -> jax.Array:
-        """(N + 1, 4) wheel speed setpoints, rad/s, of SDK duties (N + 1, 4): g duty / 100 w_0."""
-        return params.motor_gain[:, None] * duty / mecanum.DUTY_LIMIT * self.no_load_speed
+        """(N + 1, 4) wheel speed setpoints, rad/s, of SDK duties (N + 1, 4): g duty / 100 w_0, zero where
+        |duty| < the deadband (the reference robot's ``controls``: a motor below its start duty stays off)."""
+        live = jnp.where(jnp.abs(duty) >= params.deadband, duty, 0.0)
+        return params.motor_gain[:, None] * live / mecanum.DUTY_LIMIT * self.no_load_speed
 
     def step(self, state: WheelsState, accel: jax.Array, params: MjxParams) -> WheelsState:
         """One control step: ``accel`` (N + 1, 2), m/s^2, through the command chain, then ctrl_dt / sim_dt
@@ -294,10 +314,15 @@ class WheelsBackend:
                 m.bumper_friction, m.wheels.bumper_time_constant)
             xfrc = jnp.zeros_like(robots.xfrc_applied)
             xfrc = xfrc.at[:, idx.chassis, :2].set(force).at[:, idx.chassis, 5].set(torque)
-            return step_one(models, robots.replace(ctrl=setpoint, xfrc_applied=xfrc, qfrc_applied=load)), None
+            return step_one(models, robots.replace(ctrl=setpoint, xfrc_applied=xfrc,
+                                                   qfrc_applied=forces(robots))), None
 
         load = jnp.zeros_like(state.robots.qfrc_applied).at[:, idx.lift_dofs].set(
             -scene.chassis_load(params.mass)[:, None])
+
+        def forces(robots: mjx.Data) -> jax.Array:  # the load on the lift joints, stiction on the wheels
+            return load.at[:, idx.wheel_dofs].set(
+                stiction_torque(robots.qvel[:, idx.wheel_dofs], params.static_friction))
 
         robots, _ = jax.lax.scan(physics_step, state.robots, None, length=self.n_substeps)
         return state.replace(robots=robots)

@@ -2,7 +2,8 @@
 the wheels model, each fitted value beside the value the fit did not see.
 
     python scripts/experiments/sysid_reference.py [--seeds 0,1,2] [--steps 1200] [--robots 4]
-        [--params floor_friction,motor_gain,latency] [--popsize 8] [--maxiter 20] [--out DIR]
+        [--params floor_friction,motor_gain,roller_friction,deadband,latency] [--per-robot-gain]
+        [--popsize 8] [--maxiter 40] [--out DIR]
 
 For each hidden seed: mjx_isli/evaluation/sysid_run.py drives ``--robots`` reference robots (hidden
 parameters from the seed, a transport delay drawn from it) through its velocity program for ``--steps``
@@ -46,9 +47,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seeds", default="0,1,2", help="hidden seeds (reference.hidden_seed), comma-separated")
     p.add_argument("--steps", type=int, default=1200, help="control steps of each drive (1,200: 60 s)")
     p.add_argument("--robots", type=int, default=4, help="robots driven at once (at least 3)")
-    p.add_argument("--params", default="floor_friction,motor_gain,latency", help="the fit's parameters")
+    p.add_argument("--params", default="floor_friction,motor_gain,roller_friction,deadband,latency",
+                   help="the fit's parameters")
+    p.add_argument("--per-robot-gain", action="store_true",
+                   help="fit each robot's motor gain (isli fit's flag)")
     p.add_argument("--popsize", type=int, default=8, help="differential evolution's population factor")
-    p.add_argument("--maxiter", type=int, default=20, help="differential evolution's generations at most")
+    p.add_argument("--maxiter", type=int, default=40, help="differential evolution's generations at most")
     p.add_argument("--out", default=None,
                    help="folder of the record (default: results/sysid-reference/<run-id>)")
     args = p.parse_args(argv)
@@ -72,15 +76,17 @@ def main(argv: list[str]) -> int:
             bag = os.path.join(tmp, "bag")
             sysid_run.write(bag, run)
             log = sysid.read_log(bag, cfg.episode.ctrl_dt, cfg.arena, command_topic=sysid_run.COMMAND_TOPIC)
-        fit = sysid.fit(fit_cfg, log, names, None, 0, args.popsize, args.maxiter)
+        fit = sysid.fit(fit_cfg, log, names, None, 0, args.popsize, args.maxiter, args.per_robot_gain)
         hidden = sysid_run.truth(cfg, rc, seed)
         runs.append({"hidden_seed": seed, "truth": hidden, "fit": fit, "score": sysid_run.score(fit, hidden),
                      "record_s": recorded, "fit_s": time.perf_counter() - started - recorded})
         print(f"seed {seed}: " + ", ".join(
-            f"{n} {s['fitted']:.4g} (truth {s['truth']:.4g})" for n, s in runs[-1]["score"].items()))
+            f"{n} {s['fitted']:.4g} (truth {s['truth']:.4g})" for n, s in runs[-1]["score"].items()
+            if not isinstance(s["fitted"], list)))
     record = {"argv": ["python", "scripts/experiments/sysid_reference.py", *argv], "code": code,
               "device": {**cpu_device(), "jax": device_info()}, "run": vars(rc), "params": names,
-              "fit_overrides": FIT_OVERRIDES, "popsize": args.popsize, "maxiter": args.maxiter, "runs": runs}
+              "fit_overrides": FIT_OVERRIDES, "popsize": args.popsize, "maxiter": args.maxiter,
+              "per_robot_gain": args.per_robot_gain, "runs": runs}
     folder = Path(args.out) if args.out else Path(layout.new_run_folder(".", NAME, record))
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "sysid_reference.json", record)

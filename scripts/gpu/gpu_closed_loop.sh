@@ -2,7 +2,8 @@
 # The closed loop's device cells (docs/REFERENCE_ROBOT.md, "The closed loop"), one stage a device command:
 #
 #   scripts/gpu/gpu_closed_loop.sh OUT_DIR fit                 the system-identification drives of SEEDS
-#       (default 3,0,2) on the reference robot (MuJoCo C) fitted with the wheels model (MJX on the GPU):
+#       (default 3,0,2) on the reference robot (MuJoCo C) fitted with the wheels model (MJX on the GPU;
+#       SYSID_ARGS, default --per-robot-gain, the fit script's flags):
 #       OUT_DIR/sysid/sysid_reference.json; meanwhile, on the CPU cores, the lab's reference cells of
 #       PROBERS (default: mjx-wheels-n6 pointmass-n6, models/ names)
 #   scripts/gpu/gpu_closed_loop.sh OUT_DIR retrain FIT_JSON    a fine-tune of models/SOURCE (default
@@ -46,11 +47,12 @@ reference_cell() {  # CKPT NAME: the lab's cell of one checkpoint, on the CPU
 case $stage in
   fit)
     pids=()
-    for prober in ${PROBERS:-mjx-wheels-n6 pointmass-n6}; do
+    for prober in ${PROBERS-mjx-wheels-n6 pointmass-n6}; do  # PROBERS="": none
       reference_cell "models/$prober" "$prober" & pids+=($!)
     done
-    # shellcheck disable=SC2086  # SYSID_ARGS: more flags of the script, e.g. --steps 100 for a CPU try
-    python3 scripts/experiments/sysid_reference.py --seeds "${SEEDS:-3,0,2}" ${SYSID_ARGS:-} --out "$out/sysid" \
+    # shellcheck disable=SC2086  # SYSID_ARGS: the script's flags, e.g. --steps 100 for a CPU try
+    python3 scripts/experiments/sysid_reference.py --seeds "${SEEDS:-3,0,2}" ${SYSID_ARGS:---per-robot-gain} \
+      --out "$out/sysid" \
       || echo "the fit failed" >&2
     for pid in "${pids[@]}"; do wait "$pid"; done
     ;;
