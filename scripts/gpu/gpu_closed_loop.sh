@@ -65,7 +65,10 @@ case $stage in
     tail -n 3 /tmp/train_fitted.log
     keep=$(mktemp -d)
     ckpt=$(ls -d /tmp/run_fitted/ckpt_* | tail -1)
-    cp "$ckpt/meta.json" "$ckpt/params.msgpack" /tmp/run_fitted/metrics.jsonl /tmp/train_fitted.log "$keep/"
+    cp "$ckpt/meta.json" "$ckpt/params.msgpack" /tmp/run_fitted/metrics.jsonl "$keep/"
+    # train.log, its first line the card's name: what scripts/results/ingest.py reads for the model card
+    { nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; cat /tmp/train_fitted.log; } \
+      > "$keep/train.log"
     tar -cf "$out/run_fitted.tar" -C "$keep" .
     python3 -m mjx_isli.cli gap --backend mjx --set mjx.robot=wheels --prober "models/${SOURCE:-mjx-wheels-n6}" \
       --prober /tmp/run_fitted --conditions nominal,deployed --fitted "$fit" \
