@@ -245,7 +245,11 @@ def test_known_parameters_are_recovered_from_a_simulated_noisy_log(tmp_path, cap
         assert 0 < result["standard_error"][name] < 0.1 * truth[name]
     assert result["rms_error_m"] < 0.004 < result["rms_error_at_nominal_m"]
     assert result["argv"][:2] == ["isli", "fit"] and result["log"] == "run.csv"
-    assert "latency: 2 control steps" in capsys.readouterr().out
+    shown = capsys.readouterr()
+    assert "latency: 2 control steps" in shown.out
+    lines = [line for line in shown.err.splitlines() if line.startswith("generation ")]
+    rms = [float(line.split("error ")[1].split(" mm")[0]) for line in lines]
+    assert lines[0].startswith("generation 1/15: ") and rms == sorted(rms, reverse=True)  # the best so far
 
 
 def test_a_rosbag2_log_reads_back_at_the_control_step(tmp_path):

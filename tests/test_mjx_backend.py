@@ -39,7 +39,9 @@ class Env:
         g = jnp.tile(p.motor_gain, (B, 1)) if gain is None else jnp.asarray(gain, jnp.float32)
         return MjxParams(floor_friction=mu, mass=m, motor_gain=g,
                          roller_friction=jnp.full((B,), p.roller_friction),
-                         stall_torque=jnp.tile(p.stall_torque, (B, 1)))
+                         stall_torque=jnp.tile(p.stall_torque, (B, 1)),
+                         deadband=jnp.full((B,), p.deadband),
+                         static_friction=jnp.full((B,), p.static_friction))
 
     def start(self, positions, params):
         keys = jax.random.split(jax.random.PRNGKey(0), B)

@@ -41,7 +41,8 @@ class Rig:
         """Batched MjxParams; each keyword is a scalar or (B,) per env, for every robot of the env."""
         p = self.be.default_params()
         out = {}
-        for name in ("floor_friction", "roller_friction", "mass", "motor_gain", "stall_torque"):
+        for name in ("floor_friction", "roller_friction", "mass", "motor_gain", "stall_torque", "deadband",
+                     "static_friction"):
             leaf = getattr(p, name)
             value = values.get(name, leaf.reshape(-1)[0])
             per_env = jnp.broadcast_to(jnp.asarray(value, jnp.float32), (B,))

@@ -81,8 +81,12 @@ def run(args: argparse.Namespace) -> int:
     note = sysid.uncommanded_note(args.log, log)
     if note:
         print(note, file=text)
+    def progress(generation: int, rms: float) -> None:
+        print(f"generation {generation}/{args.maxiter}: rms position error {1000 * rms:.2f} mm",
+              file=sys.stderr, flush=True)
+
     result = sysid.fit(cfg, log, names, bounds, args.seed, args.popsize, args.maxiter,
-                       args.per_robot_gain)  # finite, or refused
+                       args.per_robot_gain, progress)  # finite, or refused
     result.update(log=os.path.basename(os.path.normpath(args.log)), log_robots=log["robots"].tolist(),
                   overrides=list(args.set or []), **creation_record(args))
     print(sysid.format_result(result), file=text)

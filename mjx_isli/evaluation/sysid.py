@@ -353,7 +353,7 @@ def rest_segments(commands: np.ndarray, ctrl_dt: float, rest: int = REST_STEPS) 
 
 def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
         bounds: dict[str, tuple[float, float]] | None = None, seed: int = 0, popsize: int = 16,
-        maxiter: int = 30, per_robot_gain: bool = False) -> dict[str, Any]:
+        maxiter: int = 30, per_robot_gain: bool = False, progress=None) -> dict[str, Any]:
     """Fit ``names`` (``check_names``) to ``log`` (``read_log``); the others keep the scenario's values.
     Returns the fitted values, each continuous one's standard error, the root-mean-square position error
     at the fit and at the scenario's nominal values, and the search's settings.
@@ -361,7 +361,8 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
     The log is cut at its rests (``rest_segments``) and every piece simulated from its own first fixes,
     the pieces in one batch. ``per_robot_gain``: each robot's motor gain is its own parameter (a lab's
     robots run on their own batteries); ``fitted.motor_gain`` is then their mean, with its standard
-    error, and ``per_robot.motor_gain`` lists them."""
+    error, and ``per_robot.motor_gain`` lists them. ``progress(generation, rms_m)``, if given, hears of
+    each generation of the search: its count and the best root-mean-square position error so far."""
     from scipy.optimize import differential_evolution
 
     names = check_names(names, cfg.mjx.robot)
@@ -410,10 +411,16 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
     def objective(population: np.ndarray) -> np.ndarray:  # (D, S) -> (S,), scipy's vectorized form
         return np.asarray(batch_loss(jnp.asarray(population.T, jnp.float32)), np.float64)
 
+    generations = iter(range(1, maxiter + 1))
+
+    def report(intermediate_result) -> None:  # scipy's callback, by this parameter name
+        if progress is not None:
+            progress(next(generations), float(np.sqrt(intermediate_result.fun)))
+
     result = differential_evolution(
         objective, [bounds[n] for n, _ in dims], seed=seed, popsize=popsize, maxiter=maxiter, tol=1e-8,
         polish=False, vectorized=True, updating="deferred",
-        integrality=[n in INTEGER for n, _ in dims])
+        integrality=[n in INTEGER for n, _ in dims], callback=report)
     best = np.asarray(result.x, np.float64)
     covariance = _covariance(residuals, best, n_continuous)
     fitted: dict[str, Any] = {}

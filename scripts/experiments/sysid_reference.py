@@ -76,7 +76,9 @@ def main(argv: list[str]) -> int:
             bag = os.path.join(tmp, "bag")
             sysid_run.write(bag, run)
             log = sysid.read_log(bag, cfg.episode.ctrl_dt, cfg.arena, command_topic=sysid_run.COMMAND_TOPIC)
-        fit = sysid.fit(fit_cfg, log, names, None, 0, args.popsize, args.maxiter, args.per_robot_gain)
+        fit = sysid.fit(fit_cfg, log, names, None, 0, args.popsize, args.maxiter, args.per_robot_gain,
+                        lambda g, rms, seed=seed: print(f"seed {seed}, generation {g}/{args.maxiter}: "
+                                                        f"rms {1000 * rms:.2f} mm", flush=True))
         hidden = sysid_run.truth(cfg, rc, seed)
         runs.append({"hidden_seed": seed, "truth": hidden, "fit": fit, "score": sysid_run.score(fit, hidden),
                      "record_s": recorded, "fit_s": time.perf_counter() - started - recorded})
