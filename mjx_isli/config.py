@@ -274,8 +274,8 @@ class RandomiseConfig:
     # [0.05, 0.2]
     deadband: tuple[float, float] | None = None  # duty units, wheels only: every motor's deadband; e.g.
     # [0, 15]
-    static_friction: tuple[float, float] | None = None  # N m, wheels only: every wheel joint's friction
-    # loss (gearbox stiction); e.g. [0, 0.006]
+    static_friction: tuple[float, float] | None = None  # N m, wheels only: every wheel joint's Coulomb
+    # friction (gearbox stiction); e.g. [0, 0.006]
     # The loop's fields (LoopConfig, any backend), drawn per episode in the same way; an integer field's
     # draw is uniform over the whole numbers of its range, both ends included
     control_period: tuple[float, float] | None = None  # control steps; e.g. [1, 2] (20 Hz or 10 Hz)

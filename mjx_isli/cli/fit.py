@@ -71,8 +71,6 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = from_dict(parse_overrides(args.set))
     names = sysid.check_names([n.strip() for n in args.params.split(",") if n.strip()], cfg.mjx.robot)
-    if args.per_robot_gain and "motor_gain" not in names:
-        raise ValueError("--per-robot-gain needs motor_gain among --params")
     bounds = parse_bounds(args.bounds)
     check_out(args.out, "file")
     log = sysid.read_log(args.log, cfg.episode.ctrl_dt, cfg.arena, args.pose_topic, args.command_topic,

@@ -381,10 +381,8 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
         return jnp.asarray(out, jnp.float32)
 
     pos, cmd = padded(positions), padded(commands)
-    valid = np.zeros((len(pieces), length, n_robots, 2), bool)
-    for i, (start, stop) in enumerate(pieces):
-        valid[i, :stop - start] = True
-    valid = np.flatnonzero(valid)  # the residuals that are real fixes, a static index
+    valid = np.flatnonzero(np.asarray(padded(np.ones_like(positions))))  # the residuals that are real
+    # fixes, a static index
     sim = Simulator(cfg, n_robots, length)
     # the search's dimensions: (name, robot) with robot None for a value every robot shares; the
     # continuous ones first, the whole-number ones after them
@@ -411,11 +409,9 @@ def fit(cfg: ScenarioConfig, log: dict[str, np.ndarray], names: list[str],
     def objective(population: np.ndarray) -> np.ndarray:  # (D, S) -> (S,), scipy's vectorized form
         return np.asarray(batch_loss(jnp.asarray(population.T, jnp.float32)), np.float64)
 
-    generations = iter(range(1, maxiter + 1))
-
     def report(intermediate_result) -> None:  # scipy's callback, by this parameter name
         if progress is not None:
-            progress(next(generations), float(np.sqrt(intermediate_result.fun)))
+            progress(int(intermediate_result.nit), float(np.sqrt(intermediate_result.fun)))
 
     result = differential_evolution(
         objective, [bounds[n] for n, _ in dims], seed=seed, popsize=popsize, maxiter=maxiter, tol=1e-8,

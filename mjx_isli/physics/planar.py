@@ -48,7 +48,7 @@ class MjxParams:
     roller_friction: jax.Array  # () float32, wheels: sliding friction along the rollers' free direction
     stall_torque: jax.Array  # (N + 1,) float32, N m, wheels: each robot's motors' stall torque
     deadband: jax.Array  # () float32, duty units, wheels: |duty| below it drives nothing
-    static_friction: jax.Array  # () float32, N m, wheels: each wheel joint's friction loss (stiction)
+    static_friction: jax.Array  # () float32, N m, wheels: each wheel joint's Coulomb friction (stiction)
 
 
 def nominal_params(cfg: ScenarioConfig) -> MjxParams:
